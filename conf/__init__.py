@@ -1,0 +1,1 @@
+"""Hydra configuration groups, installed as the package s2r_lightning.conf."""

@@ -1,0 +1,1 @@
+"""Losses: modules or functions returning (loss, metrics)."""

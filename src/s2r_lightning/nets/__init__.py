@@ -1,0 +1,1 @@
+"""Neural networks: nn.Modules only, no losses or optimisers."""

@@ -1,0 +1,100 @@
+"""Pixel and state encoders: observation -> feature vector.
+
+The pixel encoder is split into `convs` (shared, tied between actor and critic as in RAD) and a
+`head` (fc -> LayerNorm) so the actor can own its head while reusing the critic's conv trunk.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from s2r_lightning.nets.init import weight_init
+
+
+def conv_out_size(size: int, num_layers: int) -> int:
+    """Spatial size after one stride-2 and (num_layers - 1) stride-1 3x3 valid convolutions."""
+    out = (size - 3) // 2 + 1
+    for _ in range(num_layers - 1):
+        out -= 2
+    if out <= 0:
+        raise ValueError(f"image size {size} too small for {num_layers} conv layers")
+    return out
+
+
+class ConvTrunk(nn.Module):
+    """RAD's conv stack: 3x3 convs, 32 filters, strides 2,1,1,1, ReLU. Input uint8 or float.
+
+    forward: (B, C, H, W) uint8 in [0, 255] -> (B, num_filters * h * w) float32.
+    """
+
+    def __init__(self, in_channels: int, image_size: int, *, num_layers: int = 4, num_filters: int = 32) -> None:
+        super().__init__()
+        layers: list[nn.Module] = [nn.Conv2d(in_channels, num_filters, 3, stride=2), nn.ReLU()]
+        for _ in range(num_layers - 1):
+            layers += [nn.Conv2d(num_filters, num_filters, 3, stride=1), nn.ReLU()]
+        self.net = nn.Sequential(*layers)
+        self.out_dim = num_filters * conv_out_size(image_size, num_layers) ** 2
+        self.apply(weight_init)
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        x = obs.float() / 255.0
+        return self.net(x).flatten(1)
+
+
+class FeatureHead(nn.Module):
+    """fc -> LayerNorm (RAD / CURL: no tanh). (B, in_dim) -> (B, feature_dim)."""
+
+    def __init__(self, in_dim: int, feature_dim: int) -> None:
+        super().__init__()
+        self.fc = nn.Linear(in_dim, feature_dim)
+        self.ln = nn.LayerNorm(feature_dim)
+        self.feature_dim = feature_dim
+        self.apply(weight_init)
+
+    def forward(self, h: torch.Tensor) -> torch.Tensor:
+        return self.ln(self.fc(h))
+
+
+class PixelEncoder(nn.Module):
+    """ConvTrunk + FeatureHead. (B, C, H, W) uint8 -> (B, feature_dim).
+
+    `convs` may be passed in to tie the conv weights to another encoder (the actor's trunk is
+    the critic's, RAD); the head is always this encoder's own.
+    """
+
+    def __init__(
+        self,
+        obs_shape: tuple[int, ...],
+        *,
+        feature_dim: int = 50,
+        num_layers: int = 4,
+        num_filters: int = 32,
+        convs: ConvTrunk | None = None,
+    ) -> None:
+        super().__init__()
+        if len(obs_shape) != 3 or obs_shape[1] != obs_shape[2]:
+            raise ValueError(f"PixelEncoder expects a square (C, H, W) observation, got {obs_shape}")
+        self.convs = convs if convs is not None else ConvTrunk(
+            obs_shape[0], obs_shape[1], num_layers=num_layers, num_filters=num_filters
+        )
+        self.head = FeatureHead(self.convs.out_dim, feature_dim)
+        self.feature_dim = feature_dim
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.head(self.convs(obs))
+
+
+class IdentityEncoder(nn.Module):
+    """State SAC: the flattened proprioceptive vector is the feature. (B, D) -> (B, D)."""
+
+    def __init__(self, obs_shape: tuple[int, ...]) -> None:
+        super().__init__()
+        if len(obs_shape) != 1:
+            raise ValueError(f"IdentityEncoder expects a (D,) state observation, got {obs_shape}")
+        self.feature_dim = obs_shape[0]
+        self.convs = nn.Identity()
+        self.head = nn.Identity()
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return obs.float()
