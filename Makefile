@@ -1,0 +1,63 @@
+# s2r-lightning. `make train` and `make test` work on a fresh machine: they create .venv and
+# install the project (torch pinned to the local CPU wheel) on first use.
+SHELL := /bin/bash
+PYTHON ?= python3
+VENV ?= .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+
+TASK ?= cup_catch
+AGENT ?= s2r
+SETTING ?= default
+SEED ?= 1
+STEPS ?=
+RUN_DIR ?=
+RESUME ?=
+PRESET ?= none
+ARGS ?=
+
+TRAIN_ARGS := task=$(TASK) agent=$(AGENT) setting=$(SETTING) seed=$(SEED) preset=$(PRESET) \
+	$(if $(STEPS),steps=$(STEPS)) $(if $(RUN_DIR),run_dir=$(RUN_DIR)) $(if $(RESUME),resume=$(RESUME)) $(ARGS)
+
+.PHONY: help install train test test-all lint bench-env bench-replay bench-update bench-state clean-venv
+
+help: ## list the targets
+	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-14s %s\n", $$1, $$2}'
+	@echo "  train variables: TASK=$(TASK) AGENT=$(AGENT) SETTING=$(SETTING) SEED=$(SEED) STEPS= RUN_DIR= RESUME= PRESET=$(PRESET) ARGS="
+
+$(STAMP): pyproject.toml
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	# torch first, pinned: a bare `torch` requirement would pull a multi-GB CUDA build.
+	$(PY) -m pip install --quiet "torch==2.13.0"
+	$(PY) -m pip install --quiet -e ".[dev]"
+	touch $(STAMP)
+
+install: $(STAMP) ## create .venv and install the project (+ dev tools)
+
+train: $(STAMP) ## train: make train TASK=cup_catch AGENT=s2r SETTING=default SEED=1 [STEPS= PRESET=smoke RESUME=last ARGS=...]
+	$(PY) -m s2r_lightning.train $(TRAIN_ARGS)
+
+test: $(STAMP) ## fast tests (what CI runs)
+	$(PY) -m pytest -m "not slow" -q
+
+test-all: $(STAMP) ## fast + slow tests (full smoke runs, resume, DDP)
+	$(PY) -m pytest -q
+
+lint: $(STAMP) ## ruff
+	$(PY) -m ruff check src callbacks tests benchmarks
+
+bench-env: $(STAMP) ## env speed per setting vs raw render
+	$(PY) benchmarks/env_speed.py $(ARGS)
+
+bench-replay: $(STAMP) ## replay memory and sampling speed vs a naive buffer
+	$(PY) benchmarks/replay.py $(ARGS)
+
+bench-update: $(STAMP) ## ms per update per agent vs bare encoder fwd+bwd
+	$(PY) benchmarks/update_speed.py $(ARGS)
+
+bench-state: $(STAMP) ## State SAC, cartpole_swingup + cup_catch, 100k env steps, 3 seeds, learning curve
+	$(PY) benchmarks/state_sac.py $(ARGS)
+
+clean-venv: ## remove .venv
+	rm -rf $(VENV)

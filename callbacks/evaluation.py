@@ -1,0 +1,129 @@
+"""Evaluation: deterministic episodes in a separate environment every `every` env steps and at the end.
+
+Logs eval/episode_return (mean) and eval/episode_return_std against env_step, and writes a video
+of the first episode as an mp4 in the run directory and an animated GIF in TensorBoard.
+"""
+
+from __future__ import annotations
+
+import io
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import lightning as L
+import numpy as np
+
+
+def _frame_hwc(obs: np.ndarray) -> np.ndarray:
+    """Newest RGB frame (H, W, 3) of a stacked channels-first observation."""
+    return np.ascontiguousarray(obs[-3:].transpose(1, 2, 0))
+
+
+def write_mp4(path: Path, frames: list[np.ndarray], fps: int) -> None:
+    import imageio.v2 as imageio
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp.mp4")
+    # macro_block_size=1: frames of any size (100x100 is not a multiple of 16).
+    imageio.mimwrite(tmp, frames, fps=fps, macro_block_size=1)
+    tmp.replace(path)
+
+
+def tensorboard_gif(tag: str, frames: list[np.ndarray], fps: int) -> Any:
+    """A TensorBoard image summary holding an animated GIF (TensorBoard plays GIFs; no moviepy)."""
+    import imageio.v2 as imageio
+    from tensorboard.compat.proto.summary_pb2 import Summary
+
+    buf = io.BytesIO()
+    imageio.mimwrite(buf, frames, format="GIF", duration=1.0 / fps, loop=0)
+    h, w = frames[0].shape[:2]
+    image = Summary.Image(height=h, width=w, colorspace=3, encoded_image_string=buf.getvalue())
+    return Summary(value=[Summary.Value(tag=tag, image=image)])
+
+
+class Evaluation(L.Callback):
+    """Runs on rank 0; the env comes from `make_env()` (its own seed and background source)."""
+
+    def __init__(
+        self,
+        make_env: Callable[[], Any],
+        *,
+        every: int,
+        episodes: int = 10,
+        video_dir: str | Path | None = None,
+        video_fps: int = 30,
+    ) -> None:
+        if every < 1 or episodes < 1:
+            raise ValueError(f"eval.every ({every}) and eval.episodes ({episodes}) must be >= 1")
+        self._make_env = make_env
+        self.every = every
+        self.episodes = episodes
+        self.video_dir = Path(video_dir) if video_dir is not None else None
+        self.video_fps = video_fps
+        self._env: Any = None
+        self._last_eval_step = -1
+        self.history: list[dict[str, float]] = []
+
+    def evaluate(self, pl_module: Any) -> dict[str, float]:
+        """Play `episodes` deterministic episodes; return {'mean', 'std'} of their returns."""
+        if self._env is None:
+            self._env = self._make_env()
+        returns: list[float] = []
+        frames: list[np.ndarray] = []
+        record = self.video_dir is not None and len(self._env.observation_shape) == 3
+        for ep in range(self.episodes):
+            step = self._env.reset()
+            total = 0.0
+            if ep == 0 and record:
+                frames.append(_frame_hwc(step.obs))
+            while not step.last:
+                step = self._env.step(pl_module.act_numpy(step.obs, deterministic=True))
+                total += step.reward
+                if ep == 0 and record:
+                    frames.append(_frame_hwc(step.obs))
+            returns.append(total)
+        result = {"mean": float(np.mean(returns)), "std": float(np.std(returns))}
+        env_step = pl_module.counters.total_env_steps
+        row = {
+            "eval/episode_return": result["mean"],
+            "eval/episode_return_std": result["std"],
+            "env_step": float(env_step),
+        }
+        for logger in pl_module.loggers:
+            logger.log_metrics(row, step=env_step)
+        if record and frames:
+            assert self.video_dir is not None
+            write_mp4(self.video_dir / f"eval_{env_step:09d}.mp4", frames, self.video_fps)
+            for logger in pl_module.loggers:
+                writer = getattr(logger, "experiment", None)
+                if hasattr(writer, "_get_file_writer"):  # TensorBoard's SummaryWriter
+                    writer._get_file_writer().add_summary(tensorboard_gif("eval/video", frames, self.video_fps), env_step)
+        self.history.append({"env_step": float(env_step), **result})
+        self._last_eval_step = env_step
+        return result
+
+    def _due(self, pl_module: Any) -> bool:
+        t = pl_module.counters.total_env_steps
+        return t // self.every > max(self._last_eval_step, 0) // self.every and t != self._last_eval_step
+
+    def on_train_batch_end(self, trainer: L.Trainer, pl_module: Any, outputs: Any, batch: Any, batch_idx: int) -> None:
+        if trainer.is_global_zero and self._due(pl_module):
+            self.evaluate(pl_module)
+
+    def on_train_end(self, trainer: L.Trainer, pl_module: Any) -> None:
+        if trainer.is_global_zero and pl_module.counters.total_env_steps != self._last_eval_step:
+            self.evaluate(pl_module)
+
+    def state_dict(self) -> dict[str, Any]:
+        # The eval env's own RNG (task randomness, backgrounds) is part of an exact resume.
+        env_state = self._env.state_dict() if self._env is not None else None
+        return {"last_eval_step": self._last_eval_step, "history": list(self.history), "env": env_state}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self._last_eval_step = int(state["last_eval_step"])
+        self.history = list(state["history"])
+        if state.get("env") is not None:
+            if self._env is None:
+                self._env = self._make_env()
+            self._env.load_state_dict(state["env"])

@@ -1,0 +1,34 @@
+# SAC settings shared by every agent (RAD's defaults: shared/reference/hyperparameters.md).
+name: ???                    # the agent's name (run directory, logs)
+obs: pixels                  # pixels (stacked frames) | state (flattened proprioceptive vector)
+# networks
+feature_dim: 50              # encoder output size (fc -> LayerNorm)
+num_layers: 4                # conv layers (3x3, strides 2,1,1,1)
+num_filters: 32              # filters per conv layer
+hidden_dim: 1024             # actor / critic MLP width (2 hidden layers)
+log_std_min: -10.0           # actor log-std lower bound (tanh-squashed into [min, max])
+log_std_max: 2.0             # actor log-std upper bound
+# augmentation (views of each sampled transition; view 1 feeds the RL losses)
+augment: crop                # crop (random crop, the paper's) | translate (RAD) | identity (none)
+crop_size: 84                # encoder input size: crop output, or the translate canvas (e.g. 108)
+share_next_crop: false       # false: next_obs gets its own random crop (RAD); true: same offset as obs
+image_size: null             # render size override for this agent (null: env.image_size)
+# SAC optimisation
+discount: 0.99               # gamma
+init_temperature: 0.1        # initial alpha
+actor_lr: 1.0e-3
+actor_beta: 0.9              # Adam beta1 of the actor
+critic_lr: 1.0e-3
+critic_beta: 0.9             # Adam beta1 of the critic (and of the encoder through it)
+alpha_lr: 1.0e-4             # temperature learning rate
+alpha_beta: 0.5              # Adam beta1 of the temperature
+actor_update_freq: 2         # actor + temperature step every this many UPDATES
+critic_tau: 0.01             # EMA rate of the target Q heads
+encoder_tau: 0.05            # EMA rate of the target encoder (and S2R's target heads / fusion)
+target_update_freq: 2        # target EMA every this many UPDATES
+# data
+batch_size: 128              # transitions per update, per rank
+init_steps: 1000             # POLICY steps of uniform random actions before the first update
+updates_per_step: 1          # gradient updates per POLICY step after init_steps
+aux:
+  name: none                 # auxiliary representation loss: none | s2r

@@ -1,0 +1,5 @@
+# CI / batch jobs: the same files, no progress lines.
+defaults:
+  - default
+  - _self_
+progress: false

@@ -1,0 +1,1 @@
+# No preset: the paper's settings as composed by the other groups.

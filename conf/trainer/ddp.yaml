@@ -1,0 +1,6 @@
+# Data-parallel training: each rank owns its env (seed + rank), buffer and stream.
+defaults:
+  - default
+  - _self_
+devices: 2
+strategy: ddp

@@ -1,0 +1,178 @@
+"""Config checks: every bad value becomes one line naming the key and what is allowed.
+
+`preprocess_argv` runs before Hydra composes: it turns `task=<any dm_control domain_task>` into the
+generic task file and rejects unknown group options with a one-line message (Hydra's own is a
+multi-line listing). `validate` checks the composed config before anything touches the disk.
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+from omegaconf import DictConfig, OmegaConf
+from omegaconf.errors import OmegaConfBaseException
+
+CONF_DIR = Path(__file__).resolve().parent / "conf"
+if not CONF_DIR.is_dir():  # editable / source checkout: conf/ sits at the repository root
+    CONF_DIR = Path(__file__).resolve().parents[2] / "conf"
+
+GROUPS = ("task", "agent", "setting", "trainer", "logger", "preset")
+IMAGE_EXTS = (".png", ".jpg", ".jpeg")
+VIDEO_EXTS = (".mp4", ".avi", ".gif")
+
+
+class ConfigError(ValueError):
+    """A user-facing configuration error (printed as one line, exit code 2)."""
+
+
+def group_options(group: str) -> list[str]:
+    """The selectable files of a config group (names starting with _ are internal bases)."""
+    return sorted(p.stem for p in (CONF_DIR / group).glob("*.yaml") if not p.stem.startswith("_"))
+
+
+def preprocess_argv(argv: Sequence[str]) -> list[str]:
+    """Check group choices; map `task=<domain_task>` without a file to `task=generic task.name=...`."""
+    out: list[str] = []
+    for arg in argv:
+        m = re.fullmatch(r"(\+{0,2})(task|agent|setting|trainer|logger|preset)=(.*)", arg)
+        if not m:
+            out.append(arg)
+            continue
+        group, value = m.group(2), m.group(3)
+        options = group_options(group)
+        if value in options:
+            out.append(arg)
+            continue
+        if group == "task":
+            from s2r_lightning.envs import resolve_task  # raises a one-line ValueError when unknown
+
+            try:
+                resolve_task(value)
+            except ValueError as err:
+                raise ConfigError(str(err)) from None
+            out += ["task=generic", f"task.name={value}"]
+            continue
+        raise ConfigError(f"{group}={value!r} is not a known {group}; allowed: {', '.join(options)}")
+    return out
+
+
+def _get(cfg: DictConfig, key: str) -> Any:
+    try:
+        return OmegaConf.select(cfg, key, throw_on_missing=True)
+    except OmegaConfBaseException as err:  # missing mandatory value, bad interpolation
+        first = str(err).strip().splitlines()[0]
+        raise ConfigError(f"{key}: {first}") from None
+
+
+def _check(cfg: DictConfig, key: str, ok: Callable[[Any], bool], allowed: str) -> Any:
+    value = _get(cfg, key)
+    try:
+        good = ok(value)
+    except (TypeError, ValueError):
+        good = False
+    if not good:
+        raise ConfigError(f"{key}={value!r} is invalid; allowed: {allowed}")
+    return value
+
+
+def _is_int(v: Any) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool) or (isinstance(v, float) and v.is_integer())
+
+
+def _int(lo: int) -> Callable[[Any], bool]:
+    return lambda v: _is_int(v) and v >= lo
+
+
+def _pos_float(v: Any) -> bool:
+    return isinstance(v, int | float) and not isinstance(v, bool) and v > 0
+
+
+def _choice(*choices: Any) -> Callable[[Any], bool]:
+    return lambda v: v in choices
+
+
+def _check_media_dir(key: str, path: Any, exts: tuple[str, ...]) -> None:
+    if path is None:
+        return
+    p = Path(str(path)).expanduser()
+    if not p.is_dir():
+        raise ConfigError(f"{key}={str(path)!r} is not a directory; allowed: a directory of {'/'.join(exts)} files or null")
+    if not any(f.suffix.lower() in exts for f in p.iterdir()):
+        raise ConfigError(f"{key}={str(path)!r} holds no {'/'.join(exts)} files; allowed: a directory of such files or null")
+
+
+def validate(cfg: DictConfig) -> None:
+    """Raise ConfigError (one line) for the first invalid value; nothing is created on disk."""
+    _check(cfg, "seed", _int(0), "an integer >= 0")
+    _check(cfg, "steps", _int(1), "an integer number of env steps >= 1")
+    _check(cfg, "run_dir", lambda v: isinstance(v, str) and v != "", "a directory path")
+    _check(cfg, "resume", lambda v: v is None or isinstance(v, str), "null, last, or a checkpoint path")
+    _check(cfg, "env.image_size", _int(16), "an integer >= 16 (pixels)")
+    _check(cfg, "env.frame_stack", _int(1), "an integer >= 1")
+    _check(cfg, "env.episode_length", _int(1), "an integer >= 1 (env steps)")
+    _check(cfg, "env.camera_id", lambda v: v is None or _is_int(v), "null or an integer camera id")
+    _check(cfg, "task.action_repeat", lambda v: v is None or _int(1)(v), "null or an integer >= 1")
+    _check(cfg, "task.critic_lr", lambda v: v is None or _pos_float(v), "null or a float > 0")
+    _check(cfg, "replay.capacity", _int(2), "an integer >= 2 (frame slots)")
+    _check(cfg, "replay.storage", _choice("auto", "ram", "memmap", "device"), "auto, ram, memmap, device")
+    _check(cfg, "replay.n_step", _int(1), "an integer >= 1")
+    _check(cfg, "eval.every", _int(1), "an integer >= 1 (env steps)")
+    _check(cfg, "eval.episodes", _int(1), "an integer >= 1")
+    _check(cfg, "eval.seed_offset", _int(0), "an integer >= 0")
+    _check(cfg, "checkpoint.every", _int(1), "an integer >= 1 (env steps)")
+    _check(cfg, "checkpoint.keep_last", _int(1), "an integer >= 1")
+    _check(cfg, "logger.log_every", _int(1), "an integer >= 1 (updates)")
+    a = "agent."
+    _check(cfg, a + "obs", _choice("pixels", "state"), "pixels, state")
+    aug = _check(cfg, a + "augment", _choice("crop", "translate", "identity"), "crop, translate, identity")
+    for k in ("feature_dim", "num_layers", "num_filters", "hidden_dim", "batch_size", "updates_per_step"):
+        _check(cfg, a + k, _int(1), "an integer >= 1")
+    _check(cfg, a + "init_steps", _int(1), "an integer >= 1 (policy steps)")
+    for k in ("actor_update_freq", "target_update_freq"):
+        _check(cfg, a + k, _int(1), "an integer >= 1 (updates)")
+    for k in ("actor_lr", "critic_lr", "alpha_lr", "init_temperature"):
+        _check(cfg, a + k, _pos_float, "a float > 0")
+    for k in ("actor_beta", "critic_beta", "alpha_beta", "discount"):
+        hi_ok = k == "discount"  # gamma = 1 is legal; an Adam beta1 of 1 is not
+        _check(cfg, a + k, lambda v, hi_ok=hi_ok: isinstance(v, int | float) and (0 <= v < 1 or (hi_ok and v == 1)),
+               "a float in [0, 1]" if hi_ok else "a float in [0, 1)")
+    for k in ("critic_tau", "encoder_tau"):
+        _check(cfg, a + k, lambda v: isinstance(v, int | float) and 0 < v <= 1, "a float in (0, 1]")
+    _check(cfg, a + "image_size", lambda v: v is None or _int(16)(v), "null or an integer >= 16")
+    render = _get(cfg, a + "image_size") or _get(cfg, "env.image_size")
+    crop = _get(cfg, a + "crop_size")
+    if aug == "crop":
+        _check(cfg, a + "crop_size", lambda v: _int(8)(v) and v <= render, f"an integer in [8, {render}] (the render size)")
+    elif aug == "translate":
+        _check(cfg, a + "crop_size", lambda v: _is_int(v) and v >= render, f"an integer >= {render} (the translate canvas)")
+    del crop
+    aux = _check(cfg, a + "aux.name", _choice("none", "s2r"), "none, s2r")
+    if aux == "s2r":
+        if _get(cfg, a + "obs") != "pixels":
+            raise ConfigError("agent.aux.name='s2r' needs agent.obs=pixels; allowed: pixels")
+        n = _check(cfg, a + "aux.n_views", lambda v: _is_int(v) and 1 <= v <= 4, "an integer in 1..4")
+        obj = _check(cfg, a + "aux.objective", _choice("mceb", "ceb", "mib"), "mceb, ceb, mib")
+        _check(cfg, a + "aux.predict", _choice("both", "latent", "reward"), "both, latent, reward")
+        if obj == "ceb" and n != 1:
+            raise ConfigError(f"agent.aux.n_views={n} is invalid for objective ceb; allowed: 1")
+        if obj in ("mceb", "mib") and n < 2:
+            raise ConfigError(f"agent.aux.n_views={n} is invalid for objective {obj}; allowed: 2..4 (ceb for 1)")
+        for k in ("start", "end"):
+            _check(cfg, a + f"aux.beta.{k}", _pos_float, "a float > 0")
+        _check(cfg, a + "aux.beta.length", _int(1), "an integer >= 1 (env steps)")
+        per_view = _get(cfg, a + "aux.beta.per_view")
+        if per_view is not None and len(per_view) != n:
+            raise ConfigError(f"agent.aux.beta.per_view has {len(per_view)} entries; allowed: one per view ({n})")
+    bg = _get(cfg, "setting.background")
+    if bg is not None:
+        kind = _check(cfg, "setting.background.kind", _choice("image", "video"), "image, video")
+        exts = IMAGE_EXTS if kind == "image" else VIDEO_EXTS
+        if _get(cfg, a + "obs") != "pixels":
+            raise ConfigError(f"setting={cfg.setting.name!r} needs pixel observations; agent.obs=state sees no background")
+        for k in ("source_dir", "eval_source_dir"):
+            _check_media_dir(f"setting.background.{k}", _get(cfg, f"setting.background.{k}"), exts)
+    _check(cfg, "trainer.devices", lambda v: v == "auto" or _int(1)(v), "auto or an integer >= 1")
+    _check(cfg, "trainer.num_nodes", _int(1), "an integer >= 1")

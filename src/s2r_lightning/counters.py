@@ -1,0 +1,35 @@
+"""The project's own step counters (never trainer.global_step: it counts optimiser steps)."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+
+@dataclass
+class Counters:
+    """Progress of one run, as seen by this process (rank).
+
+    env_steps:    simulator steps on this rank (policy steps x action repeat): the paper's unit.
+    policy_steps: agent decisions on this rank.
+    updates:      gradient updates (one critic step each; actor/alpha every few).
+    episodes:     finished episodes on this rank.
+    world_size:   ranks stepping in lockstep; totals across ranks are world_size x the local values.
+    """
+
+    env_steps: int = 0
+    policy_steps: int = 0
+    updates: int = 0
+    episodes: int = 0
+    world_size: int = 1
+
+    @property
+    def total_env_steps(self) -> int:
+        """Env steps summed over all ranks: the x-axis of every logged row and the budget's unit."""
+        return self.env_steps * self.world_size
+
+    def state_dict(self) -> dict[str, int]:
+        return asdict(self)
+
+    def load_state_dict(self, state: dict[str, int]) -> None:
+        for key in ("env_steps", "policy_steps", "updates", "episodes"):
+            setattr(self, key, int(state[key]))

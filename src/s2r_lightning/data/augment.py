@@ -1,0 +1,157 @@
+"""Batched image augmentation on the input's device: random crop / translate, their eval forms.
+
+Everything is index arithmetic on views: `unfold` turns (B, C, H, W) into a zero-copy window view
+(B, C, H-s+1, W-s+1, s, s) and one advanced-indexing gather picks each sample's window, so a crop
+is a single kernel over the output (works for uint8 and on CUDA, no Python loop over the batch).
+All channels of a sample (i.e. all stacked frames of one observation) share its offset.
+Random offsets come from `torch.randint(..., generator=generator, device=x.device)`, so a
+generator must live on the same device as the images. uint8 stays uint8 (the encoder divides).
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor
+
+AUG_KINDS = ("crop", "translate", "identity")
+
+
+def _check_kind(kind: str) -> None:
+    if kind not in AUG_KINDS:
+        raise ValueError(f"augment.kind must be one of {AUG_KINDS}, got {kind!r}")
+
+
+def _random_offsets(
+    n: int, max_top: int, max_left: int, generator: torch.Generator | None, device: torch.device
+) -> Tensor:
+    """(n, 2) int64 (top, left), each uniform on [0, max] *inclusive* (CURL's randint missed max)."""
+    top = torch.randint(0, max_top + 1, (n,), generator=generator, device=device)
+    left = torch.randint(0, max_left + 1, (n,), generator=generator, device=device)
+    return torch.stack([top, left], 1)
+
+
+def _windows(x: Tensor, size: int, offsets: Tensor, batch_index: Tensor) -> Tensor:
+    """(N, C, size, size): window of x[batch_index[i]] at offsets[i] (offsets (N, 2))."""
+    view = x.unfold(2, size, 1).unfold(3, size, 1)  # (B, C, H-s+1, W-s+1, s, s), no copy
+    return view[batch_index, :, offsets[:, 0], offsets[:, 1]]
+
+
+def _check_offsets(offsets: Tensor, n: int) -> None:
+    # Only the shape: out-of-range offsets already fail loudly in the gather (index error).
+    if offsets.shape != (n, 2):
+        raise ValueError(f"offsets: expected shape ({n}, 2), got {tuple(offsets.shape)}")
+
+
+def random_crop(
+    x: Tensor, size: int, *, generator: torch.Generator | None = None, offsets: Tensor | None = None
+) -> tuple[Tensor, Tensor]:
+    """Random size x size crop of x (B, C, H, W), one offset per sample shared by its C channels.
+
+    Returns the crop (B, C, size, size) and the (B, 2) int64 (top, left) offsets used, each in
+    [0, H - size] / [0, W - size] inclusive. Pass `offsets` to reproduce a crop.
+    """
+    b, _, h, w = x.shape
+    if size > h or size > w:
+        raise ValueError(f"crop size {size} exceeds image {h}x{w}")
+    if offsets is None:
+        offsets = _random_offsets(b, h - size, w - size, generator, x.device)
+    _check_offsets(offsets, b)
+    return _windows(x, size, offsets, torch.arange(b, device=x.device)), offsets
+
+
+def center_crop(x: Tensor, size: int) -> Tensor:
+    """Centre size x size crop of x (B, C, H, W) (RAD's eval crop: top = (H - size) // 2)."""
+    h, w = x.shape[-2:]
+    if size > h or size > w:
+        raise ValueError(f"crop size {size} exceeds image {h}x{w}")
+    top, left = (h - size) // 2, (w - size) // 2
+    return x[..., top : top + size, left : left + size]
+
+
+def _pad_for_translate(x: Tensor, size: int) -> tuple[Tensor, int, int]:
+    # Pasting at (top, left) on a zero canvas == cropping the image zero-padded by (size - H)
+    # on every side at (size - H - top, size - W - left): translate reuses the crop gather.
+    h, w = x.shape[-2:]
+    if size < h or size < w:
+        raise ValueError(f"translate canvas {size} is smaller than image {h}x{w}")
+    ph, pw = size - h, size - w
+    return F.pad(x, (pw, pw, ph, ph)), ph, pw
+
+
+def random_translate(
+    x: Tensor, size: int, *, generator: torch.Generator | None = None, offsets: Tensor | None = None
+) -> tuple[Tensor, Tensor]:
+    """RAD translate: paste x (B, C, H, W) at a random offset into a zero (size, size) canvas.
+
+    Returns the canvas (B, C, size, size) and the (B, 2) (top, left) paste offsets, each in
+    [0, size - H] / [0, size - W] inclusive.
+    """
+    b, _, h, w = x.shape
+    padded, ph, pw = _pad_for_translate(x, size)
+    if offsets is None:
+        offsets = _random_offsets(b, ph, pw, generator, x.device)
+    _check_offsets(offsets, b)
+    flip = torch.tensor([ph, pw], device=x.device) - offsets
+    return _windows(padded, size, flip, torch.arange(b, device=x.device)), offsets
+
+
+def make_views(
+    obs: Tensor,
+    next_obs: Tensor,
+    *,
+    n_views: int,
+    kind: str = "crop",
+    size: int = 84,
+    share_next: bool = False,
+    generator: torch.Generator | None = None,
+) -> tuple[Tensor, Tensor]:
+    """n_views augmented views of obs and next_obs (B, C, H, W) -> two (V, B, C, size, size).
+
+    Every sample and every view gets its own offset. next_obs gets independent offsets too
+    (RAD's default for crop) unless share_next=True, which reuses view v's obs offsets for view v
+    of next_obs (RAD's translate uses one offset for both: the caller picks that per config).
+    kind "identity" ignores size and returns obs / next_obs expanded to V copies sharing memory
+    (no copy: do not modify in place). All views are drawn in one gather per tensor.
+    """
+    _check_kind(kind)
+    if n_views < 1:
+        raise ValueError(f"n_views must be >= 1, got {n_views}")
+    if kind == "identity":
+        return (
+            obs.unsqueeze(0).expand(n_views, *obs.shape),
+            next_obs.unsqueeze(0).expand(n_views, *next_obs.shape),
+        )
+    b, _, h, w = obs.shape
+    if kind == "crop":
+        if size > h or size > w:
+            raise ValueError(f"crop size {size} exceeds image {h}x{w}")
+        src, nsrc, max_top, max_left = obs, next_obs, h - size, w - size
+    else:
+        src, max_top, max_left = _pad_for_translate(obs, size)
+        nsrc = _pad_for_translate(next_obs, size)[0]
+    index = torch.arange(b, device=obs.device).repeat(n_views)  # view-major: row v * B + i
+    off = _random_offsets(n_views * b, max_top, max_left, generator, obs.device)
+    noff = (
+        off
+        if share_next
+        else _random_offsets(n_views * b, max_top, max_left, generator, obs.device)
+    )
+    if kind == "translate":  # paste offsets -> crop offsets of the padded image
+        corner = torch.tensor([max_top, max_left], device=obs.device)
+        off, noff = corner - off, corner - noff
+    views = _windows(src, size, off, index).view(n_views, b, -1, size, size)
+    nviews = _windows(nsrc, size, noff, index).view(n_views, b, -1, size, size)
+    return views, nviews
+
+
+def eval_transform(obs: Tensor, *, kind: str, size: int) -> Tensor:
+    """What acting / evaluation sees: centre crop ("crop"), centred paste ("translate"), or obs."""
+    _check_kind(kind)
+    if kind == "crop":
+        return center_crop(obs, size)
+    if kind == "translate":
+        h, w = obs.shape[-2:]
+        centre = torch.tensor([[(size - h) // 2, (size - w) // 2]], device=obs.device)
+        return random_translate(obs, size, offsets=centre.expand(obs.shape[0], 2))[0]
+    return obs

@@ -1,0 +1,103 @@
+"""EnvDataModule + ReplayStream: the env-interaction side of training.
+
+The stream collects `collect_steps` policy steps, then yields `updates_per_step` batches; it ends
+when this rank's share of the env-step budget is spent, which ends `fit()`. Each rank (DDP) owns
+its environment, seed offset and buffer; all ranks yield the same number of batches.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from typing import Any
+
+import lightning as L
+import torch
+from torch.utils.data import DataLoader, IterableDataset
+
+from s2r_lightning.data.collector import Collector
+
+
+@dataclass(frozen=True)
+class StreamConfig:
+    """budget_env_steps: total env steps over all ranks (the paper's 100k / 500k).
+    init_steps: policy steps of uniform random actions before the first update (per rank).
+    updates_per_step: gradient updates per policy step after init_steps.
+    batch_size: transitions per update (per rank: the effective batch is world_size x this).
+    """
+
+    budget_env_steps: int
+    init_steps: int = 1000
+    updates_per_step: int = 1
+    batch_size: int = 128
+
+
+class ReplayStream(IterableDataset):
+    """Yields ReplayBatch objects (already on the buffer's device) until the budget is spent."""
+
+    def __init__(self, collector: Collector, cfg: StreamConfig) -> None:
+        super().__init__()
+        self.collector = collector
+        self.cfg = cfg
+
+    def budget_policy_steps(self) -> int:
+        """This rank's policy-step budget: budget / (world_size x action_repeat), rounded down."""
+        c = self.collector
+        return self.cfg.budget_env_steps // (c.counters.world_size * c.env.action_repeat)
+
+    def __iter__(self) -> Iterator[Any]:
+        c = self.collector
+        budget = self.budget_policy_steps()
+        while c.counters.policy_steps < budget:
+            c.step(random_action=c.counters.policy_steps < self.cfg.init_steps)
+            if c.counters.policy_steps >= self.cfg.init_steps:
+                for _ in range(self.cfg.updates_per_step):
+                    yield c.buffer.sample(self.cfg.batch_size)
+
+
+class EnvDataModule(L.LightningDataModule):
+    """Builds this rank's collector in setup() (after DDP has started the process)."""
+
+    def __init__(
+        self, make_collector: Callable[[int, int, torch.device], Collector], cfg: StreamConfig
+    ) -> None:
+        """make_collector(rank, world_size, device) -> this rank's Collector (buffer on device)."""
+        super().__init__()
+        self._make_collector = make_collector
+        self.cfg = cfg
+        self.collector: Collector | None = None
+        self._pending_state: dict[str, Any] | None = None
+
+    def setup(self, stage: str) -> None:
+        if self.collector is None:
+            trainer = self.trainer
+            rank = trainer.global_rank if trainer is not None else 0
+            world = trainer.world_size if trainer is not None else 1
+            device = trainer.strategy.root_device if trainer is not None else torch.device("cpu")
+            self.collector = self._make_collector(rank, world, device)
+        if self._pending_state is not None:
+            self._apply_state(self._pending_state)
+            self._pending_state = None
+
+    def train_dataloader(self) -> DataLoader:
+        assert self.collector is not None, "setup() builds the collector"
+        # batch_size=None: the stream yields whole batches; num_workers=0: the env, buffer and
+        # policy live in this process (the policy runs on the module's device).
+        return DataLoader(ReplayStream(self.collector, self.cfg), batch_size=None, num_workers=0)
+
+    # The datamodule's state is saved in and restored from Lightning checkpoints.
+    def state_dict(self) -> dict[str, Any]:
+        assert self.collector is not None
+        self.collector.buffer.flush()
+        return {"collector": self.collector.state_dict(), "buffer": self.collector.buffer.state_dict()}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        if self.collector is None:
+            self._pending_state = state
+        else:
+            self._apply_state(state)
+
+    def _apply_state(self, state: dict[str, Any]) -> None:
+        assert self.collector is not None
+        self.collector.buffer.load_state_dict(state["buffer"])
+        self.collector.load_state_dict(state["collector"])

@@ -1,0 +1,35 @@
+"""DeepMind Control environments from pixels, with image / video distractor backgrounds.
+
+Importing this package imports neither dm_control nor mujoco: make_env() first picks the
+headless GL backend (ensure_gl_backend), which must happen before they are imported.
+"""
+
+from .backgrounds import BUILTIN_PHOTOS, BackgroundSpec, make_background
+from .dmc import (
+    DEFAULT_ACTION_REPEAT,
+    TASKS,
+    UNKNOWN_DOMAIN_ACTION_REPEAT,
+    DMCEnv,
+    default_action_repeat,
+    default_camera_id,
+    make_env,
+    resolve_task,
+)
+from .rendering import ensure_gl_backend
+from .types import Step
+
+__all__ = [
+    "BUILTIN_PHOTOS",
+    "DEFAULT_ACTION_REPEAT",
+    "TASKS",
+    "UNKNOWN_DOMAIN_ACTION_REPEAT",
+    "BackgroundSpec",
+    "DMCEnv",
+    "Step",
+    "default_action_repeat",
+    "default_camera_id",
+    "ensure_gl_backend",
+    "make_background",
+    "make_env",
+    "resolve_task",
+]

@@ -1,0 +1,300 @@
+"""S2R's multi-view Conditional Entropy Bottleneck (MCEB) auxiliary loss (paper Eqs. 12-14).
+
+    L = mean_b( sum_j beta_j [ KL(p(z_j|s_j) || N(0, I)) - log g_wj(z'_j, r | z_j, a) ]
+                - log g_w(z', r | z, a) )
+
+z_j ~ p(z_j|s_j) = psi_j(rho(s_j)) and z ~ f_theta(z_1..z_N) are reparameterised samples (Eq. 11);
+the targets z'_j = mean psi_bar_j(rho_bar(s'_j)), z' = mean f_bar(z'_1..z'_N) and r carry no
+gradient. psi_bar, f_bar are EMA copies owned here; rho_bar is the SAC module's target encoder.
+
+Ablations (paper Sec. 5.3), constructor arguments only. predict "both" | "latent" | "reward":
+which of [z', r] every predictor models. objective "mceb": Eq. 14, N >= 2. "ceb" (PI-SAC-like):
+Eq. 14 at N = 1 literally, fusion of one sample kept: beta_1 [KL_1 - log g_w1] - log g_w, i.e.
+CEB's beta I(X;Z|Y) - I(Y;Z) (dropping the fused term would leave beta_1 (KL_1 - log g_w1), a
+VIB weighting compression and prediction equally). "mib": beta_j KL_j per view (IB term), no
+view predictors, the multi-view prediction term kept.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import numbers
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import torch
+from torch import nn
+
+from s2r_lightning.losses.base import AuxBatch, AuxLoss
+from s2r_lightning.nets.s2r import apply_per_view, fuse, fusion_net, predictor_net, view_head
+
+_HALF_LOG_2PI = 0.5 * math.log(2.0 * math.pi)
+OBJECTIVES = ("mceb", "ceb", "mib")
+PREDICTS = ("both", "latent", "reward")
+MAX_VIEWS = 4
+
+
+@dataclass(frozen=True)
+class ExponentialBetaSchedule:
+    """Default beta_j schedule for the BetaSchedule callback: start * (end / start) ** progress.
+
+    The paper publishes no values. `end` = 0.01 is PI-SAC's ceb_beta, the tested value for a CEB
+    bottleneck on these encoders and tasks. `start` is two decades lower: early on rho_bar is
+    random, z'_j carry little task information, and a strong bottleneck would compress away
+    what the predictors cannot explain yet (posterior collapse). Exponential because beta acts
+    on a log scale. `progress` in [0, 1] is the callback's choice (e.g. env steps / ramp).
+    """
+
+    start: float = 1e-4
+    end: float = 1e-2
+
+    def value(self, progress: float) -> float:
+        p = min(max(progress, 0.0), 1.0)
+        return self.start * (self.end / self.start) ** p
+
+
+DEFAULT_BETA_SCHEDULE = ExponentialBetaSchedule()
+
+
+def gaussian_kl_std_normal(mu: torch.Tensor, std: torch.Tensor) -> torch.Tensor:
+    """KL(N(mu, std) || N(0, I)) summed over the last dim. (..., L) -> (...)."""
+    return 0.5 * (mu.square() + std.square() - 1.0).sum(-1) - std.log().sum(-1)
+
+
+def gaussian_log_prob(x: torch.Tensor, mu: torch.Tensor, std: torch.Tensor) -> torch.Tensor:
+    """log N(x; mu, std) summed over the last dim. (..., D) -> (...)."""
+    return (-0.5 * ((x - mu) / std).square() - std.log() - _HALF_LOG_2PI).sum(-1)
+
+
+def mceb_objective(
+    *,
+    kl: torch.Tensor,
+    joint_nll: torch.Tensor,
+    beta: torch.Tensor,
+    view_nll: torch.Tensor | None = None,
+) -> torch.Tensor:
+    """Eq. 14: mean_b(sum_j beta_j [kl_j + view_nll_j] + joint_nll). kl, view_nll (N, B);
+    joint_nll (B,); beta (N,). view_nll None = the MIB variant (no view-specific term)."""
+    per_view = kl if view_nll is None else kl + view_nll
+    return ((beta[:, None] * per_view).sum(0) + joint_nll).mean()
+
+
+@dataclass(frozen=True)
+class MCEBTerms:
+    """Per-sample terms of one forward. N views, batch B, latent L.
+
+    *_nll_parts: {"latent", "reward"} -> (N, B) / (B,), only the predicted parts; the view
+    entries are empty / None for MIB (no view predictors).
+    """
+
+    kl: torch.Tensor  # (N, B)
+    std: torch.Tensor  # (N, B, L) of p(z_j | s_j)
+    fused_std: torch.Tensor  # (B, L) of p(z | z_1..z_N)
+    view_nll: torch.Tensor | None  # (N, B): -log g_wj(y_j | z_j, a)
+    joint_nll: torch.Tensor  # (B,): -log g_w(y | z, a)
+    view_nll_parts: dict[str, torch.Tensor]
+    joint_nll_parts: dict[str, torch.Tensor]
+
+
+def _beta_values(values: float | Sequence[float], n: int, name: str) -> list[float]:
+    vals = [float(values)] * n if isinstance(values, numbers.Real) else [float(v) for v in values]
+    if len(vals) != n or not all(math.isfinite(v) and v >= 0.0 for v in vals):
+        raise ValueError(f"{name}: expected one or {n} finite values >= 0, got {values!r}")
+    return vals
+
+
+class MCEBLoss(AuxLoss):
+    """The S2R auxiliary loss. Owns psi_j, f_theta, g_wj, g_w and the EMA targets psi_bar, f_bar.
+
+    `learn_predictor_std` (default False, unit std): see `nets.s2r.predictor_net` for why.
+    """
+
+    updates_encoder = True
+
+    def __init__(
+        self,
+        *,
+        feature_dim: int,
+        action_dim: int,
+        latent_dim: int = 50,
+        hidden_dim: int = 256,
+        n_views: int = 2,
+        objective: str = "mceb",
+        predict: str = "both",
+        beta_init: float | Sequence[float] = DEFAULT_BETA_SCHEDULE.start,
+        learn_predictor_std: bool = False,
+        min_std: float = 1e-4,
+    ) -> None:
+        super().__init__()
+        dims = {"feature_dim": feature_dim, "action_dim": action_dim, "latent_dim": latent_dim}
+        for name, dim in {**dims, "hidden_dim": hidden_dim}.items():
+            if dim < 1:
+                raise ValueError(f"{name}: must be >= 1, got {dim}")
+        choices = {"objective": (objective, OBJECTIVES), "predict": (predict, PREDICTS)}
+        for name, (value, allowed) in choices.items():
+            if value not in allowed:
+                raise ValueError(f"{name}: must be one of {allowed}, got {value!r}")
+        need = "== 1" if objective == "ceb" else f"in 2..{MAX_VIEWS}"
+        if not (n_views == 1 if objective == "ceb" else 2 <= n_views <= MAX_VIEWS):
+            raise ValueError(f"n_views: objective {objective!r} needs {need}, got {n_views}")
+        if not min_std > 0.0:
+            raise ValueError(f"min_std: must be > 0, got {min_std}")
+        beta = _beta_values(beta_init, n_views, "beta_init")
+        self.n_views, self.objective, self.predict = n_views, objective, predict
+        self.latent_dim = latent_dim
+        target_dim = (latent_dim if predict != "reward" else 0) + (1 if predict != "latent" else 0)
+        self.heads = nn.ModuleList(
+            view_head(feature_dim, latent_dim, hidden_dim=hidden_dim, min_std=min_std)
+            for _ in range(n_views)
+        )
+        self.fusion = fusion_net(n_views, latent_dim, hidden_dim=hidden_dim, min_std=min_std)
+        pred_kw = {"hidden_dim": hidden_dim, "learn_std": learn_predictor_std, "min_std": min_std}
+        # MIB has no view-specific prediction term: build no view predictors (unused parameters
+        # would only sit in the optimiser and trip DDP's unused-parameter check).
+        self.view_predictors = nn.ModuleList(
+            predictor_net(latent_dim, action_dim, target_dim, **pred_kw)
+            for _ in range(0 if objective == "mib" else n_views)
+        )
+        self.joint_predictor = predictor_net(latent_dim, action_dim, target_dim, **pred_kw)
+        # EMA targets psi_bar, f_bar: moved only by TargetEMA (tau_rho), never by gradients.
+        self.target_heads = copy.deepcopy(self.heads).requires_grad_(False)
+        self.target_fusion = copy.deepcopy(self.fusion).requires_grad_(False)
+        self.beta: torch.Tensor
+        self.register_buffer("beta", torch.tensor(beta, dtype=torch.float32))
+
+    def set_beta(self, values: torch.Tensor | Sequence[float] | float) -> None:
+        """Write beta_j (one value = all views) into the (N,) buffer in place. Floats go in by
+        fill_ (no host-to-device copy, no sync); a tensor is copied (keep it on this device)."""
+        if isinstance(values, torch.Tensor):
+            if values.numel() not in (1, self.n_views):
+                raise ValueError(f"beta: expected 1 or {self.n_views} values, got {values.shape}")
+            with torch.no_grad():  # a weight set from outside, never a node of the graph
+                self.beta.copy_(values.reshape(-1).expand(self.n_views))
+            return
+        for j, v in enumerate(_beta_values(values, self.n_views, "beta")):
+            self.beta[j].fill_(v)
+
+    def ema_pairs(self) -> list[tuple[nn.Module, nn.Module]]:
+        return [(self.heads, self.target_heads), (self.fusion, self.target_fusion)]
+
+    def forward(  # type: ignore[override]
+        self,
+        batch: AuxBatch,
+        encoder: nn.Module,
+        target_encoder: nn.Module,
+        *,
+        view_eps: torch.Tensor | None = None,
+        joint_eps: torch.Tensor | None = None,
+    ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        """Eq. 14 on one batch. view_eps (N, B, L) / joint_eps (B, L) fix the reparameterisation
+        noise (tests); None draws it. Returns (scalar loss, detached scalar metrics)."""
+        terms = self.compute_terms(
+            batch, encoder, target_encoder, view_eps=view_eps, joint_eps=joint_eps
+        )
+        loss = mceb_objective(
+            kl=terms.kl, view_nll=terms.view_nll, joint_nll=terms.joint_nll, beta=self.beta
+        )
+        return loss, self._metrics(loss, terms)
+
+    def compute_terms(
+        self,
+        batch: AuxBatch,
+        encoder: nn.Module,
+        target_encoder: nn.Module,
+        *,
+        view_eps: torch.Tensor | None = None,
+        joint_eps: torch.Tensor | None = None,
+    ) -> MCEBTerms:
+        """Per-sample KL and NLL terms. One online-encoder pass over N*B samples; one target
+        pass over (N-1)*B (N*B without batch.target_next_feat; none when predict="reward")."""
+        n, b = self.n_views, batch.action.shape[0]
+        for name, views in (("views", batch.views), ("next_views", batch.next_views)):
+            if views.shape[:2] != (n, b):
+                raise ValueError(f"batch.{name}: expected (V={n}, B={b}, ...), got {views.shape}")
+        feats = encoder(batch.views.flatten(0, 1)).unflatten(0, (n, b))  # (N, B, F)
+        mu, std = apply_per_view(self.heads, feats)  # (N, B, L) each
+        z = mu + std * _noise(view_eps, mu, "view_eps")  # (N, B, L), Eq. 11
+        fused_mu, fused_std = fuse(self.fusion, z)  # (B, L) each
+        z_joint = fused_mu + fused_std * _noise(joint_eps, fused_mu, "joint_eps")  # (B, L)
+        z_next, z_next_joint = [None] * n, None  # predict="reward": no latent targets needed
+        if self.predict != "reward":
+            # Targets are labels: no gradient may reach rho_bar, psi_bar or f_bar.
+            with torch.no_grad():
+                z_next, z_next_joint = self._targets(batch, target_encoder)
+        view_parts = [
+            self._nll_parts(pred, z[j], z_next[j], batch)
+            for j, pred in enumerate(self.view_predictors)
+        ]
+        joint_parts = self._nll_parts(self.joint_predictor, z_joint, z_next_joint, batch)
+        parts = (
+            {k: torch.stack([p[k] for p in view_parts]) for k in joint_parts} if view_parts else {}
+        )
+        return MCEBTerms(
+            kl=gaussian_kl_std_normal(mu, std),
+            std=std,
+            fused_std=fused_std,
+            view_nll=sum(parts.values()) if parts else None,  # type: ignore[arg-type]
+            joint_nll=sum(joint_parts.values()),  # type: ignore[arg-type]
+            view_nll_parts=parts,
+            joint_nll_parts=joint_parts,
+        )
+
+    def _targets(
+        self, batch: AuxBatch, target_encoder: nn.Module
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """z'_j = mean psi_bar_j(rho_bar(s'_j)) (N, B, L) and z' = mean f_bar(z'_1..z'_N) (B, L)."""
+        n, b = self.n_views, batch.action.shape[0]
+        if batch.target_next_feat is None:
+            feats = target_encoder(batch.next_views.flatten(0, 1)).unflatten(0, (n, b))
+        else:
+            # The critic target already encoded next_views[0] with this rho_bar (it moves only
+            # by EMA after the update), so only views 1..N-1 need a pass.
+            feats = batch.target_next_feat.unsqueeze(0)
+            if n > 1:
+                rest = target_encoder(batch.next_views[1:].flatten(0, 1)).unflatten(0, (n - 1, b))
+                feats = torch.cat([feats, rest])
+        z_next = apply_per_view(self.target_heads, feats)[0]
+        return z_next, fuse(self.target_fusion, z_next)[0]
+
+    def _nll_parts(
+        self, predictor: nn.Module, z: torch.Tensor, z_next: torch.Tensor | None, batch: AuxBatch
+    ) -> dict[str, torch.Tensor]:
+        """-log g(y | z, a) split into its latent and reward dims: {"latent", "reward"} -> (B,)."""
+        mean, std = predictor(torch.cat([z, batch.action], -1))  # (B, D) each
+        parts, lat = {}, 0
+        if z_next is not None:
+            lat = z_next.shape[-1]
+            parts["latent"] = -gaussian_log_prob(z_next, mean[:, :lat], std[:, :lat])
+        if self.predict != "latent":
+            parts["reward"] = -gaussian_log_prob(batch.reward, mean[:, lat:], std[:, lat:])
+        return parts
+
+    def _metrics(self, loss: torch.Tensor, terms: MCEBTerms) -> dict[str, torch.Tensor]:
+        p = "train/s2r/"
+        # Metrics are for logging only: keep them out of the graph.
+        with torch.no_grad():
+            m = {
+                p + "loss": loss.detach(),  # a logged copy; the returned loss keeps its graph
+                p + "joint_nll": terms.joint_nll.mean(),
+                p + "sigma_mean": terms.std.mean(),
+                p + "fused_sigma_mean": terms.fused_std.mean(),
+            }
+            m.update({p + f"joint_nll_{k}": v.mean() for k, v in terms.joint_nll_parts.items()})
+            # beta is cloned: set_beta writes the buffer in place before the bulk log reads it.
+            per_view = {"kl": terms.kl.mean(1), "beta": self.beta.clone()}
+            if terms.view_nll is not None:
+                per_view["view_nll"] = terms.view_nll.mean(1)
+            per_view.update({f"view_nll_{k}": v.mean(1) for k, v in terms.view_nll_parts.items()})
+            for name, values in per_view.items():
+                m.update({p + f"{name}_v{j}": values[j] for j in range(self.n_views)})
+        return m
+
+
+def _noise(eps: torch.Tensor | None, like: torch.Tensor, name: str) -> torch.Tensor:
+    """Standard-normal reparameterisation noise shaped like `like`, or the given one checked."""
+    if eps is None:
+        return torch.randn_like(like)
+    if eps.shape != like.shape:
+        raise ValueError(f"{name}: expected shape {tuple(like.shape)}, got {tuple(eps.shape)}")
+    return eps

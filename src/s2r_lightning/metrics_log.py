@@ -1,0 +1,55 @@
+"""Metric accumulation on the device: sums per key, one host transfer per log row.
+
+Also tracks non-finite losses without a per-update host sync: each watched loss keeps, on the
+device, the env step at which it first went non-finite; `flush()` raises if any did.
+"""
+
+from __future__ import annotations
+
+import torch
+
+
+class NonFiniteLossError(RuntimeError):
+    """A loss became NaN or infinite; the message names the loss and the env step."""
+
+
+class MetricAccumulator:
+    def __init__(self) -> None:
+        self._sums: dict[str, torch.Tensor] = {}
+        self._counts: dict[str, int] = {}
+        self._first_bad: dict[str, torch.Tensor] = {}
+
+    def add(self, metrics: dict[str, torch.Tensor], *, env_step: int) -> None:
+        """Accumulate detached scalar tensors (no sync)."""
+        for key, value in metrics.items():
+            v = value.detach().float()
+            if key in self._sums:
+                self._sums[key] = self._sums[key] + v
+                self._counts[key] += 1
+            else:
+                self._sums[key] = v.clone()
+                self._counts[key] = 1
+
+    def watch(self, name: str, loss: torch.Tensor, *, env_step: int) -> None:
+        """Record on the device the first env step at which `loss` is not finite (no sync)."""
+        bad = ~torch.isfinite(loss.detach())
+        prev = self._first_bad.get(name)
+        if prev is None:
+            prev = torch.full((), -1, dtype=torch.long, device=loss.device)
+        self._first_bad[name] = torch.where(bad & (prev < 0), env_step, prev)
+
+    def flush(self) -> dict[str, float] | None:
+        """Return the means since the last flush (one host transfer), or None if empty."""
+        if self._first_bad:
+            names = list(self._first_bad)
+            steps = torch.stack([self._first_bad[n] for n in names]).tolist()
+            for name, step in zip(names, steps, strict=True):
+                if step >= 0:
+                    raise NonFiniteLossError(f"non-finite {name} at env step {step}; run stopped")
+        if not self._sums:
+            return None
+        keys = list(self._sums)
+        values = torch.stack([self._sums[k] / self._counts[k] for k in keys]).tolist()
+        self._sums.clear()
+        self._counts.clear()
+        return dict(zip(keys, values, strict=True))

@@ -1,0 +1,270 @@
+"""SACModule: the learner. Owns actor, critics, temperature and the auxiliary loss; never steps envs.
+
+One class for every agent: State SAC (identity encoder), pixel SAC (`augment.kind=identity`),
+RAD (`augment.kind=crop|translate`) and S2R / other auxiliaries (`aux` set).
+"""
+
+from __future__ import annotations
+
+import copy
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+from typing import Any
+
+import lightning as L
+import numpy as np
+import torch
+from torch import nn
+
+from s2r_lightning.counters import Counters
+from s2r_lightning.data.augment import eval_transform, make_views
+from s2r_lightning.losses.base import AuxBatch, AuxLoss
+from s2r_lightning.losses.sac import actor_loss, alpha_loss, critic_loss, soft_td_target
+from s2r_lightning.metrics_log import MetricAccumulator, NonFiniteLossError
+from s2r_lightning.nets.actor import Actor
+from s2r_lightning.nets.critic import Critic
+from s2r_lightning.nets.encoder import IdentityEncoder, PixelEncoder
+
+
+@dataclass(frozen=True)
+class SACHyper:
+    """SAC hyperparameters (defaults: RAD's, see shared/reference/hyperparameters.md)."""
+
+    feature_dim: int = 50
+    hidden_dim: int = 1024
+    num_layers: int = 4
+    num_filters: int = 32
+    discount: float = 0.99
+    init_temperature: float = 0.1
+    actor_lr: float = 1e-3
+    actor_beta: float = 0.9
+    critic_lr: float = 1e-3
+    critic_beta: float = 0.9
+    alpha_lr: float = 1e-4
+    alpha_beta: float = 0.5
+    aux_lr: float = 1e-3
+    aux_beta: float = 0.9
+    actor_update_freq: int = 2
+    log_std_min: float = -10.0
+    log_std_max: float = 2.0
+    augment: str = "crop"  # crop | translate | identity
+    crop_size: int = 84  # size the encoder sees (crop output, or the translate canvas)
+    share_next_crop: bool = False
+
+
+@contextmanager
+def frozen(module: nn.Module) -> Iterator[None]:
+    """Evaluate `module` as a constant: gradients flow through its inputs, never into its weights."""
+    params = [p for p in module.parameters() if p.requires_grad]
+    for p in params:
+        p.requires_grad_(False)
+    try:
+        yield
+    finally:
+        for p in params:
+            p.requires_grad_(True)
+
+
+class SACModule(L.LightningModule):
+    """SAC with manual optimisation (Eqs. 1-4) and an optional auxiliary loss (Algorithm 1)."""
+
+    def __init__(
+        self,
+        *,
+        obs_shape: tuple[int, ...],
+        action_dim: int,
+        hp: SACHyper,
+        aux: AuxLoss | None = None,
+        counters: Counters | None = None,
+        log_every: int = 100,
+    ) -> None:
+        super().__init__()
+        self.automatic_optimization = False
+        self.hp = hp
+        self.counters = counters if counters is not None else Counters()
+        self.pixels = len(obs_shape) == 3
+        if self.pixels:
+            enc_shape = (obs_shape[0], hp.crop_size, hp.crop_size)
+            encoder: nn.Module = PixelEncoder(
+                enc_shape, feature_dim=hp.feature_dim, num_layers=hp.num_layers, num_filters=hp.num_filters
+            )
+            # The actor ties its conv trunk to the critic's (RAD) and owns its fc + LayerNorm head.
+            self.actor_encoder: nn.Module = PixelEncoder(enc_shape, feature_dim=hp.feature_dim, convs=encoder.convs)
+        else:
+            encoder = IdentityEncoder(obs_shape)
+            self.actor_encoder = IdentityEncoder(obs_shape)
+        self.critic = Critic(encoder, action_dim, hidden_dim=hp.hidden_dim)
+        self.critic_target = copy.deepcopy(self.critic)
+        self.critic_target.requires_grad_(False)  # moved only by EMA (TargetEMA callback)
+        self.actor = Actor(
+            encoder.feature_dim, action_dim, hidden_dim=hp.hidden_dim,
+            log_std_min=hp.log_std_min, log_std_max=hp.log_std_max,
+        )
+        self.log_alpha = nn.Parameter(torch.tensor(float(np.log(hp.init_temperature))))
+        self.target_entropy = -float(action_dim)
+        self.aux = aux
+        self.n_views = aux.n_views if aux is not None else 1
+        self.log_every = log_every
+        self.metrics = MetricAccumulator()
+        self._standalone_opts: list[torch.optim.Optimizer] | None = None
+
+    # ----------------------------------------------------------------------------- optimisers
+    def configure_optimizers(self) -> list[torch.optim.Optimizer]:
+        hp = self.hp
+        actor_params = list(self.actor.parameters()) + list(self.actor_encoder.head.parameters())
+        opts = [
+            torch.optim.Adam(self.critic.parameters(), lr=hp.critic_lr, betas=(hp.critic_beta, 0.999)),
+            torch.optim.Adam(actor_params, lr=hp.actor_lr, betas=(hp.actor_beta, 0.999)),
+            torch.optim.Adam([self.log_alpha], lr=hp.alpha_lr, betas=(hp.alpha_beta, 0.999)),
+        ]
+        if self.aux is not None:
+            params = [p for p in self.aux.parameters() if p.requires_grad]  # not its EMA targets
+            if self.aux.updates_encoder:
+                params += list(self.critic.encoder.parameters())
+            opts.append(torch.optim.Adam(params, lr=hp.aux_lr, betas=(hp.aux_beta, 0.999)))
+        return opts
+
+    @property
+    def alpha(self) -> torch.Tensor:
+        return self.log_alpha.exp()
+
+    # ----------------------------------------------------------------------------- acting
+    @torch.no_grad()
+    def act(self, obs: np.ndarray | torch.Tensor, *, deterministic: bool) -> torch.Tensor:
+        """Action(s) in [-1, 1] for one (C, H, W) / (D,) observation or a batch of them.
+
+        Pixels are centre-cropped (or centre-placed for translate) to the encoder's size.
+        """
+        x = torch.as_tensor(obs, device=self.device)
+        single = x.dim() == (3 if self.pixels else 1)
+        if single:
+            x = x.unsqueeze(0)
+        if self.pixels:
+            x = eval_transform(x, kind=self.hp.augment, size=self.hp.crop_size)
+        mu, pi, _, _ = self.actor(self.actor_encoder(x), deterministic=deterministic)
+        a = mu if deterministic else pi
+        return a[0] if single else a
+
+    def act_numpy(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
+        """Collector / evaluation entry point: the one host sync is the returned action."""
+        return self.act(obs, deterministic=deterministic).cpu().numpy()
+
+    # ----------------------------------------------------------------------------- learning
+    def training_step(self, dataloader_iter: Iterator[Any]) -> dict[str, torch.Tensor]:
+        # Pull the batch here, not as an argument: Lightning then prefetches nothing, so the
+        # policy that collects is the current one and checkpoints match the stream's state.
+        batch = next(dataloader_iter)
+        if isinstance(batch, tuple | list):  # Lightning's iterator wrapper yields (batch, idx, dl_idx)
+            batch = batch[0]
+        metrics = self.update(batch)
+        self.metrics.add(metrics, env_step=self.counters.total_env_steps)
+        if self.counters.updates % self.log_every == 0:
+            self.flush_metrics()
+        return metrics
+
+    def update(self, batch: Any) -> dict[str, torch.Tensor]:
+        """One SAC update (+ aux) on a ReplayBatch. Returns detached scalar metrics."""
+        critic_opt, actor_opt, alpha_opt, *aux_opt = self._optimizers()
+        hp = self.hp
+        if self.pixels:
+            views, next_views = make_views(
+                batch.obs, batch.next_obs, n_views=self.n_views, kind=hp.augment,
+                size=hp.crop_size, share_next=hp.share_next_crop,
+            )
+        else:
+            views, next_views = batch.obs.unsqueeze(0), batch.next_obs.unsqueeze(0)
+        obs, next_obs = views[0], next_views[0]
+
+        # --- critic (the only RL loss that trains the encoder) -----------------------------
+        with torch.no_grad():  # the TD target is a label: nothing may learn from computing it
+            next_h = self.critic.encoder.convs(next_obs)
+            _, next_action, next_log_pi, _ = self.actor(self.actor_encoder.head(next_h))
+            target_next_feat = self.critic_target.encoder(next_obs)
+            tq1, tq2 = self.critic_target.q(target_next_feat, next_action)
+            target = soft_td_target(
+                reward=batch.reward, not_done=batch.not_done, discount=batch.discount,
+                target_q1=tq1, target_q2=tq2,
+                next_log_pi=next_log_pi, alpha=self.alpha,
+            )
+        q1, q2 = self.critic(obs, batch.action)
+        loss, metrics = critic_loss(q1, q2, target)
+        self._step(critic_opt, loss, "critic_loss")
+
+        # --- actor and temperature, every actor_update_freq updates ------------------------
+        if self.counters.updates % hp.actor_update_freq == 0:
+            with torch.no_grad():  # the actor loss must not train the shared encoder (RAD, SAC-AE)
+                h = self.critic.encoder.convs(obs)
+                critic_feat = self.critic.encoder.head(h)
+            _, pi, log_pi, log_std = self.actor(self.actor_encoder.head(h))
+            with frozen(self.critic.q):  # dQ/da only: the actor step must not move the critic
+                aq1, aq2 = self.critic.q(critic_feat, pi)
+            a_loss, a_metrics = actor_loss(log_pi, aq1, aq2, self.alpha)
+            self._step(actor_opt, a_loss, "actor_loss")
+            t_loss, t_metrics = alpha_loss(self.log_alpha, log_pi, self.target_entropy)
+            self._step(alpha_opt, t_loss, "alpha_loss")
+            metrics.update(a_metrics)
+            metrics.update(t_metrics)
+            metrics["train/log_std"] = log_std.detach().mean()
+
+        # --- auxiliary representation loss (S2R MCEB, ...) with its own optimiser ---------
+        if self.aux is not None:
+            aux_batch = AuxBatch(
+                views=views, next_views=next_views, action=batch.action, reward=batch.reward,
+                not_done=batch.not_done, target_next_feat=target_next_feat,
+            )
+            x_loss, x_metrics = self.aux(aux_batch, self.critic.encoder, self.critic_target.encoder)
+            self._step(aux_opt[0], x_loss, "aux_loss")
+            metrics.update(x_metrics)
+
+        self.counters.updates += 1
+        return metrics
+
+    def _optimizers(self) -> list[Any]:
+        """The Trainer's optimisers, or (called without a Trainer: tests, benchmarks) our own."""
+        if self._trainer is not None:
+            opts = self.optimizers()
+            return list(opts) if isinstance(opts, list | tuple) else [opts]
+        if self._standalone_opts is None:
+            self._standalone_opts = self.configure_optimizers()
+        return self._standalone_opts
+
+    def _backward(self, loss: torch.Tensor) -> None:
+        if self._trainer is not None:
+            self.manual_backward(loss)  # the strategy's backward (DDP gradient sync, precision)
+        else:
+            loss.backward()
+
+    def _step(self, opt: Any, loss: torch.Tensor, name: str) -> None:
+        """zero_grad -> backward -> step, and remember (on the device) if the loss went non-finite."""
+        self.metrics.watch(name, loss, env_step=self.counters.total_env_steps)
+        opt.zero_grad(set_to_none=True)
+        self._backward(loss)
+        opt.step()
+
+    # ----------------------------------------------------------------------------- logging
+    def flush_metrics(self) -> None:
+        """Write the averaged metrics since the last flush (one host sync) and check finiteness."""
+        row = self.metrics.flush()  # raises NonFiniteLossError naming the loss and env step
+        if row is None:
+            return
+        env_step = self.counters.total_env_steps
+        row["env_step"] = float(env_step)
+        row["updates"] = float(self.counters.updates)
+        for logger in self.loggers:
+            logger.log_metrics(row, step=env_step)
+
+    def check_finite(self) -> None:
+        """Raise NonFiniteLossError if any loss was non-finite since the last check."""
+        self.flush_metrics()
+
+    # ----------------------------------------------------------------------------- checkpoint
+    def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:
+        checkpoint["counters"] = self.counters.state_dict()
+
+    def on_load_checkpoint(self, checkpoint: dict[str, Any]) -> None:
+        if "counters" in checkpoint:
+            self.counters.load_state_dict(checkpoint["counters"])
+
+
+__all__ = ["SACHyper", "SACModule", "NonFiniteLossError", "frozen"]

@@ -1,0 +1,153 @@
+"""Composition root: config -> env, buffer, module, callbacks -> Trainer.fit -> metrics.
+
+    python -m s2r_lightning.train task=cup_catch agent=s2r setting=video seed=2 steps=100000
+    python -m s2r_lightning.train agent=rad --cfg job        # print the resolved config only
+    python -m s2r_lightning.train -m seed=1,2,3               # Hydra sweep (one run per seed)
+"""
+
+from __future__ import annotations
+
+import sys
+import warnings
+from pathlib import Path
+from typing import Any
+
+import lightning as L
+import numpy as np
+from omegaconf import DictConfig
+
+from s2r_lightning import build
+from s2r_lightning.callbacks import (
+    EnvStepCheckpoint,
+    EnvStepProgress,
+    Evaluation,
+    TargetEMA,
+    TrainEpisodeLogger,
+)
+from s2r_lightning.config import CONF_DIR, ConfigError, preprocess_argv, validate
+from s2r_lightning.counters import Counters
+from s2r_lightning.data.datamodule import EnvDataModule, StreamConfig
+from s2r_lightning.module import SACModule
+
+
+def _check_run_dir(cfg: DictConfig) -> Path | None:
+    """Refuse to start over an existing run; return the checkpoint to resume from, if any."""
+    run_dir = Path(cfg.run_dir)
+    ckpt_dir = run_dir / "checkpoints"
+    if cfg.resume is None:
+        if (run_dir / "config.yaml").exists() or any(ckpt_dir.glob("*.ckpt")):
+            raise ConfigError(
+                f"run_dir={str(run_dir)!r} already holds a run; allowed: resume=last to continue it, or a new run_dir"
+            )
+        return None
+    path = ckpt_dir / "last.ckpt" if cfg.resume == "last" else Path(str(cfg.resume))
+    if not path.is_file():
+        raise ConfigError(f"resume={cfg.resume!r}: no checkpoint at {str(path)!r}; allowed: last or an existing .ckpt path")
+    return path
+
+
+def _loggers(cfg: DictConfig) -> list[Any]:
+    from lightning.pytorch.loggers import CSVLogger, TensorBoardLogger
+
+    loggers: list[Any] = []
+    if cfg.logger.csv:
+        loggers.append(CSVLogger(save_dir=cfg.run_dir, name="", version=""))
+    if cfg.logger.tensorboard:
+        loggers.append(TensorBoardLogger(save_dir=cfg.run_dir, name="tensorboard", version="", default_hp_metric=False))
+    return loggers
+
+
+def _trainer(cfg: DictConfig, callbacks: list[L.Callback]) -> L.Trainer:
+    t = cfg.trainer
+    try:
+        return L.Trainer(
+            max_epochs=1, accelerator=t.accelerator, devices=t.devices, num_nodes=t.num_nodes,
+            strategy=t.strategy, precision=t.precision, deterministic=t.deterministic,
+            logger=_loggers(cfg) or False, callbacks=callbacks, enable_checkpointing=False,
+            enable_progress_bar=False, enable_model_summary=False, num_sanity_val_steps=0,
+            limit_val_batches=0, log_every_n_steps=1, default_root_dir=cfg.run_dir,
+        )
+    except (ValueError, TypeError) as err:  # Lightning's own checks of accelerator / strategy / devices
+        first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
+        raise ConfigError(f"trainer: {first}") from None
+
+
+def train(cfg: DictConfig) -> dict[str, Any]:
+    """Run (or resume) one training run; return its final counters and evaluation history."""
+    validate(cfg)
+    ckpt_path = _check_run_dir(cfg)
+    L.seed_everything(int(cfg.seed), workers=False, verbose=False)
+    # Built before the run directory exists: a bad task or background source leaves nothing behind.
+    first_env = build.make_env(cfg, seed=int(cfg.seed), split="train")
+    obs_shape = tuple(first_env.observation_shape)
+    action_dim = int(np.prod(first_env.action_shape))
+    counters = Counters()
+    hp = build.hyper(cfg)
+    aux = build.aux_loss(cfg, feature_dim=int(cfg.agent.feature_dim), action_dim=action_dim)
+    module = SACModule(obs_shape=obs_shape, action_dim=action_dim, hp=hp, aux=aux, counters=counters,
+                       log_every=int(cfg.logger.log_every))
+    stream = StreamConfig(
+        budget_env_steps=int(cfg.steps), init_steps=int(cfg.agent.init_steps),
+        updates_per_step=int(cfg.agent.updates_per_step), batch_size=int(cfg.agent.batch_size),
+    )
+    datamodule = EnvDataModule(build.collector_factory(cfg, counters, first_env), stream)
+
+    run_dir = Path(cfg.run_dir)
+    checkpoint = EnvStepCheckpoint(run_dir / "checkpoints", every=int(cfg.checkpoint.every),
+                                   keep_last=int(cfg.checkpoint.keep_last))
+    evaluation = Evaluation(
+        lambda: build.make_env(cfg, seed=int(cfg.seed) + int(cfg.eval.seed_offset), split="eval"),
+        every=int(cfg.eval.every), episodes=int(cfg.eval.episodes),
+        video_dir=run_dir / "videos" if cfg.eval.video else None,
+    )
+    callbacks: list[L.Callback] = []
+    if cfg.logger.progress:
+        callbacks.append(EnvStepProgress(int(cfg.steps), every_s=float(cfg.logger.progress_every_s)))
+    callbacks += [
+        TrainEpisodeLogger(),
+        TargetEMA(critic_tau=cfg.agent.critic_tau, encoder_tau=cfg.agent.encoder_tau,
+                  every=int(cfg.agent.target_update_freq)),
+    ]
+    beta = build.beta_callback(cfg)
+    if beta is not None:
+        callbacks.append(beta)
+    callbacks += [evaluation, checkpoint]
+    trainer = _trainer(cfg, callbacks)
+
+    # Only now, with everything built and checked, does the run touch the disk.
+    run_dir.mkdir(parents=True, exist_ok=True)
+    if ckpt_path is None:
+        (run_dir / "config.yaml").write_text(build.resolved_yaml(cfg))
+    with warnings.catch_warnings():
+        # An env-interaction stream lives in the main process by design (num_workers=0).
+        warnings.filterwarnings("ignore", message=".*does not have many workers.*")
+        trainer.fit(module, datamodule=datamodule, ckpt_path=str(ckpt_path) if ckpt_path else None,
+                    weights_only=False)
+    return {"counters": counters.state_dict(), "eval": evaluation.history, "run_dir": str(run_dir)}
+
+
+def _hydra_entry() -> None:
+    import hydra
+
+    @hydra.main(version_base=None, config_path=str(CONF_DIR), config_name="train")
+    def _main(cfg: DictConfig) -> None:
+        try:
+            train(cfg)
+        except ConfigError as err:  # inside Hydra's job: report as one line, exit 2
+            print(f"error: {err}", file=sys.stderr)
+            raise SystemExit(2) from None
+
+    _main()
+
+
+def main() -> None:
+    try:
+        sys.argv[1:] = preprocess_argv(sys.argv[1:])
+        _hydra_entry()
+    except ConfigError as err:
+        print(f"error: {err}", file=sys.stderr)
+        raise SystemExit(2) from None
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,21 @@
+"""Small shared builders for the tests (tiny shapes so everything runs fast on 2 CPU cores)."""
+
+from __future__ import annotations
+
+import torch
+
+from s2r_lightning.data.replay import ReplayBatch
+
+
+def random_batch(batch: int = 8, *, channels: int = 9, size: int = 24, action_dim: int = 2, seed: int = 0) -> ReplayBatch:
+    g = torch.Generator().manual_seed(seed)
+    obs = torch.randint(0, 256, (batch, channels, size, size), dtype=torch.uint8, generator=g)
+    next_obs = torch.randint(0, 256, (batch, channels, size, size), dtype=torch.uint8, generator=g)
+    return ReplayBatch(
+        obs=obs,
+        action=torch.rand(batch, action_dim, generator=g) * 2 - 1,
+        reward=torch.rand(batch, 1, generator=g),
+        next_obs=next_obs,
+        not_done=torch.ones(batch, 1),
+        discount=torch.full((batch, 1), 0.99),
+    )

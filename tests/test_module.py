@@ -1,0 +1,161 @@
+"""SACModule: gradient routing of each loss, update frequencies, EMA arithmetic, finiteness."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from helpers import random_batch
+from torch import nn
+
+from s2r_lightning.callbacks import TargetEMA, soft_update
+from s2r_lightning.losses.s2r import MCEBLoss
+from s2r_lightning.metrics_log import NonFiniteLossError
+from s2r_lightning.module import SACHyper, SACModule
+
+
+def make_module(aux: bool = False, **kw) -> SACModule:
+    hp = SACHyper(hidden_dim=32, crop_size=20, **kw)
+    a = MCEBLoss(feature_dim=50, action_dim=2, hidden_dim=32, latent_dim=16) if aux else None
+    return SACModule(obs_shape=(9, 24, 24), action_dim=2, hp=hp, aux=a)
+
+
+def param_groups(m: SACModule) -> dict[str, list[nn.Parameter]]:
+    groups = {
+        "convs": list(m.critic.encoder.convs.parameters()),
+        "critic_head": list(m.critic.encoder.head.parameters()),
+        "critic_q": list(m.critic.q.parameters()),
+        "actor": list(m.actor.parameters()),
+        "actor_head": list(m.actor_encoder.head.parameters()),
+        "log_alpha": [m.log_alpha],
+        "target": list(m.critic_target.parameters()),
+    }
+    if m.aux is not None:
+        tgt = {id(p) for _, t in m.aux.ema_pairs() for p in t.parameters()}
+        groups["aux"] = [p for p in m.aux.parameters() if id(p) not in tgt]
+        groups["aux_target"] = [p for p in m.aux.parameters() if id(p) in tgt]
+    return groups
+
+
+def record_routing(m: SACModule) -> dict[str, set[str]]:
+    """Backprop each loss alone (grads cleared before each) and note which groups got gradient."""
+    groups = param_groups(m)
+    seen: dict[str, set[str]] = {}
+
+    def step(opt, loss, name):
+        for p in m.parameters():
+            p.grad = None
+        loss.backward()
+        seen[name] = {g for g, ps in groups.items() if any(p.grad is not None and p.grad.abs().sum() > 0 for p in ps)}
+        for p in m.parameters():
+            p.grad = None
+
+    m._step = step  # type: ignore[method-assign]
+    m.update(random_batch())
+    return seen
+
+
+def test_gradient_routing_rad() -> None:
+    seen = record_routing(make_module())
+    assert seen["critic_loss"] == {"convs", "critic_head", "critic_q"}
+    assert seen["actor_loss"] == {"actor", "actor_head"}  # never the encoder, never the critic
+    assert seen["alpha_loss"] == {"log_alpha"}
+
+
+def test_gradient_routing_s2r() -> None:
+    seen = record_routing(make_module(aux=True))
+    assert seen["critic_loss"] == {"convs", "critic_head", "critic_q"}
+    assert seen["actor_loss"] == {"actor", "actor_head"}
+    # The S2R loss moves the online encoder and its own networks, never a target or the actor.
+    assert seen["aux_loss"] == {"convs", "critic_head", "aux"}
+
+
+def test_state_sac_routing() -> None:
+    m = SACModule(obs_shape=(5,), action_dim=2, hp=SACHyper(hidden_dim=16, augment="identity"))
+    groups = param_groups(m)
+    assert groups["convs"] == [] and groups["critic_head"] == []
+    b = random_batch()
+    state = torch.rand(8, 5)
+    m.update(type(b)(obs=state, action=b.action, reward=b.reward, next_obs=state, not_done=b.not_done, discount=b.discount))
+    assert m.counters.updates == 1
+
+
+def test_actor_update_frequency_and_counter() -> None:
+    m = make_module()
+    actor_before = [p.detach().clone() for p in m.actor.parameters()]
+    keys = []
+    for i in range(4):
+        metrics = m.update(random_batch(seed=i))
+        keys.append("train/actor_loss" in metrics)
+    assert keys == [True, False, True, False]  # every actor_update_freq=2 updates, from the first
+    assert m.counters.updates == 4
+    assert any(not torch.equal(a, b) for a, b in zip(actor_before, m.actor.parameters(), strict=True))
+
+
+def test_targets_move_only_by_ema() -> None:
+    m = make_module()
+    before = [p.detach().clone() for p in m.critic_target.parameters()]
+    m.update(random_batch())
+    assert all(torch.equal(a, b) for a, b in zip(before, m.critic_target.parameters(), strict=True))
+
+
+def test_soft_update_arithmetic() -> None:
+    online, target = nn.Linear(3, 2), nn.Linear(3, 2)
+    o = [p.detach().clone() for p in online.parameters()]
+    t = [p.detach().clone() for p in target.parameters()]
+    soft_update(online, target, 0.25)
+    for pt, po, p in zip(t, o, target.parameters(), strict=True):
+        torch.testing.assert_close(p, 0.25 * po + 0.75 * pt)
+
+
+class _FakeModule:
+    def __init__(self, m: SACModule) -> None:
+        self.critic, self.critic_target, self.aux, self.counters = m.critic, m.critic_target, m.aux, m.counters
+
+
+def test_target_ema_callback_taus_and_frequency() -> None:
+    m = make_module(aux=True)
+    with torch.no_grad():
+        for p in m.critic.parameters():
+            p.add_(1.0)
+        for online, _ in m.aux.ema_pairs():
+            for p in online.parameters():
+                p.add_(1.0)
+    cb = TargetEMA(critic_tau=0.01, encoder_tau=0.05, every=2)
+    q_t = [p.detach().clone() for p in m.critic_target.q.parameters()]
+    e_t = [p.detach().clone() for p in m.critic_target.encoder.parameters()]
+    a_t = [p.detach().clone() for _, t in m.aux.ema_pairs() for p in t.parameters()]
+    fake = _FakeModule(m)
+    m.counters.updates = 2  # the update just made had index 1: not a target step
+    cb.on_train_batch_end(None, fake, None, None, 0)
+    assert all(torch.equal(a, b) for a, b in zip(q_t, m.critic_target.q.parameters(), strict=True))
+    m.counters.updates = 3  # index 2: a target step
+    cb.on_train_batch_end(None, fake, None, None, 0)
+    for old, new, on in zip(q_t, m.critic_target.q.parameters(), m.critic.q.parameters(), strict=True):
+        torch.testing.assert_close(new, old + 0.01 * (on - old))
+    for old, new, on in zip(e_t, m.critic_target.encoder.parameters(), m.critic.encoder.parameters(), strict=True):
+        torch.testing.assert_close(new, old + 0.05 * (on - old))
+    aux_targets = [p for _, t in m.aux.ema_pairs() for p in t.parameters()]
+    aux_online = [p for o, _ in m.aux.ema_pairs() for p in o.parameters()]
+    for old, new, on in zip(a_t, aux_targets, aux_online, strict=True):
+        torch.testing.assert_close(new, old + 0.05 * (on - old))
+
+
+def test_non_finite_loss_is_reported_with_name_and_step() -> None:
+    m = make_module()
+    b = random_batch()
+    m.counters.env_steps = 1234
+    bad = type(b)(obs=b.obs, action=b.action, reward=b.reward * float("nan"), next_obs=b.next_obs,
+                  not_done=b.not_done, discount=b.discount)
+    m.metrics.add(m.update(bad), env_step=1234)
+    with pytest.raises(NonFiniteLossError, match=r"non-finite critic_loss at env step 1234"):
+        m.check_finite()
+
+
+def test_act_shapes_and_bounds() -> None:
+    m = make_module()
+    obs = random_batch().obs
+    a1 = m.act(obs[0], deterministic=True)
+    assert a1.shape == (2,)
+    a = m.act(obs, deterministic=False)
+    assert a.shape == (8, 2) and a.abs().max() <= 1.0
+    torch.testing.assert_close(m.act(obs[0], deterministic=True), a1)  # deterministic = mean action
