@@ -16,7 +16,8 @@ def soft_update(online: nn.Module, target: nn.Module, tau: float) -> None:
     o_params = list(online.parameters())
     if len(t_params) != len(o_params):
         raise ValueError("soft_update: online and target modules differ in structure")
-    torch._foreach_lerp_(t_params, o_params, tau)
+    if t_params:  # an identity encoder (State SAC) has nothing to average
+        torch._foreach_lerp_(t_params, o_params, tau)
 
 
 class TargetEMA(L.Callback):

@@ -7,7 +7,9 @@ import torch
 from s2r_lightning.data.replay import ReplayBatch
 
 
-def random_batch(batch: int = 8, *, channels: int = 9, size: int = 24, action_dim: int = 2, seed: int = 0) -> ReplayBatch:
+def random_batch(
+    batch: int = 8, *, channels: int = 9, size: int = 24, action_dim: int = 2, seed: int = 0
+) -> ReplayBatch:
     g = torch.Generator().manual_seed(seed)
     obs = torch.randint(0, 256, (batch, channels, size, size), dtype=torch.uint8, generator=g)
     next_obs = torch.randint(0, 256, (batch, channels, size, size), dtype=torch.uint8, generator=g)

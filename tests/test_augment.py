@@ -44,6 +44,20 @@ def test_random_crop_slices_at_offsets() -> None:
     assert torch.equal(again, out)
 
 
+def test_crop_of_strided_views() -> None:
+    # Replay batches are views (obs and next_obs share one gathered tensor): no copy needed.
+    big = images(b=6, c=12, h=15)
+    for x in (
+        big[:, 3:, 2:14, 1:13],
+        big[:, ::2, :12, :12],
+        big[:1, :, :12, :12].expand(4, -1, -1, -1),
+        big[:, :9, :12, :12].transpose(2, 3),
+    ):
+        out, off = random_crop(x, 8, generator=torch.Generator().manual_seed(0))
+        for b, (top, left) in enumerate(off.tolist()):
+            assert torch.equal(out[b], x[b, :, top : top + 8, left : left + 8])
+
+
 def test_crop_offsets_cover_both_ends() -> None:
     x = torch.zeros(4000, 1, 10, 10, dtype=torch.uint8)
     _, off = random_crop(x, 7, generator=torch.Generator().manual_seed(0))
@@ -58,6 +72,8 @@ def test_crop_float_and_full_size() -> None:
     assert torch.equal(out, x) and off.abs().sum() == 0
     with pytest.raises(ValueError):
         random_crop(x, 13)
+    with pytest.raises(ValueError, match="offsets"):
+        random_crop(x, 8, offsets=torch.tensor([[0, 5]] * 6))
 
 
 def test_random_translate_places_image_exactly() -> None:

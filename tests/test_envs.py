@@ -15,8 +15,8 @@ from s2r_lightning.envs import (
     default_action_repeat,
     default_camera_id,
     make_env,
-    resolve_task,
     rendering,
+    resolve_task,
 )
 
 SIZE = 32  # small frames: llvmpipe's cost is per frame, the pixel count barely matters
@@ -102,15 +102,16 @@ def test_reward_is_sum_over_action_repeat_like_raw_dm_control() -> None:
     raw = suite.load("cartpole", "swingup", task_kwargs={"random": 3})
     raw_first = raw.reset()
     first = env.reset()
-    np.testing.assert_array_equal(
-        first.obs, np.concatenate([v.ravel() for v in raw_first.observation.values()])
-    )
+
+    def flat(observation) -> np.ndarray:
+        return np.concatenate([v.ravel() for v in observation.values()]).astype(np.float32)
+
+    np.testing.assert_array_equal(first.obs, flat(raw_first.observation))
     for action in _actions(env, 4):
-        rewards = [raw.step(action) for _ in range(8)]
+        timesteps = [raw.step(action) for _ in range(8)]
         step = env.step(action)
-        assert step.reward == sum(float(t.reward) for t in rewards)
-        expected = np.concatenate([v.ravel() for v in rewards[-1].observation.values()])
-        np.testing.assert_array_equal(step.obs, expected.astype(np.float32))
+        assert step.reward == sum(float(t.reward) for t in timesteps)
+        np.testing.assert_array_equal(step.obs, flat(timesteps[-1].observation))
 
 
 def test_seeding() -> None:
@@ -164,19 +165,25 @@ def test_render_once_per_policy_step(monkeypatch, background) -> None:
 
 
 @pytest.mark.parametrize(
-    ("task", "background"),
-    [("cartpole_swingup", BackgroundSpec("video")), ("reacher_easy", BackgroundSpec("image"))],
+    ("task", "kwargs", "steps"),
+    [
+        ("cartpole_swingup", {"background": BackgroundSpec("video")}, 3),
+        # reacher's target is a model field, moved per episode; image background.
+        ("reacher_easy", {"background": BackgroundSpec("image")}, 3),
+        # walker on the ground: contacts, so the solver's warm start is part of the state.
+        ("walker_walk", {"from_pixels": False}, 30),
+    ],
 )
-def test_state_dict_round_trip_mid_episode(task: str, background: BackgroundSpec) -> None:
-    kwargs = {"seed": 5, "image_size": SIZE, "background": background, "episode_length": 400}
+def test_state_dict_round_trip_mid_episode(task: str, kwargs: dict, steps: int) -> None:
+    kwargs = {"seed": 5, "image_size": SIZE, "episode_length": 400, **kwargs}
     env = make_env(task, **kwargs)
     env.reset()
     env.step(np.zeros(env.action_shape))
-    env.reset()  # second episode: reacher's target (a model field) moved, a new background
-    for action in _actions(env, 3, seed=1):
+    env.reset()  # second episode: a new initial state, target and background
+    for action in _actions(env, steps, seed=1):
         env.step(action)
     state = env.state_dict()
-    actions = _actions(env, 4, seed=2)
+    actions = _actions(env, 6, seed=2)
     expected = [env.step(a) for a in actions]
 
     fresh = make_env(task, **kwargs)
@@ -190,7 +197,7 @@ def test_state_dict_round_trip_mid_episode(task: str, background: BackgroundSpec
             want.terminated,
         )
     with pytest.raises(ValueError, match="state_dict"):
-        make_env(task, **{**kwargs, "image_size": SIZE + 8}).load_state_dict(state)
+        make_env(task, **{**kwargs, "episode_length": 200}).load_state_dict(state)
 
 
 def test_extra_suite_task_by_name() -> None:
@@ -220,7 +227,9 @@ def test_gl_backend_falls_back_and_caches_choice(monkeypatch) -> None:
     monkeypatch.setattr(rendering, "_probe", probe)
     assert rendering.ensure_gl_backend() == "osmesa"
     assert tried == ["egl", "osmesa"]
-    assert rendering.os.environ["MUJOCO_GL"] == "osmesa" == rendering.os.environ["PYOPENGL_PLATFORM"]
+    assert (
+        rendering.os.environ["MUJOCO_GL"] == "osmesa" == rendering.os.environ["PYOPENGL_PLATFORM"]
+    )
 
 
 def test_gl_backend_errors(monkeypatch) -> None:

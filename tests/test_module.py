@@ -5,9 +5,9 @@ from __future__ import annotations
 import pytest
 import torch
 from helpers import random_batch
+from s2r_lightning.callbacks import TargetEMA, soft_update
 from torch import nn
 
-from s2r_lightning.callbacks import TargetEMA, soft_update
 from s2r_lightning.losses.s2r import MCEBLoss
 from s2r_lightning.metrics_log import NonFiniteLossError
 from s2r_lightning.module import SACHyper, SACModule
@@ -45,7 +45,11 @@ def record_routing(m: SACModule) -> dict[str, set[str]]:
         for p in m.parameters():
             p.grad = None
         loss.backward()
-        seen[name] = {g for g, ps in groups.items() if any(p.grad is not None and p.grad.abs().sum() > 0 for p in ps)}
+        seen[name] = {
+            g
+            for g, ps in groups.items()
+            if any(p.grad is not None and p.grad.abs().sum() > 0 for p in ps)
+        }
         for p in m.parameters():
             p.grad = None
 
@@ -75,7 +79,16 @@ def test_state_sac_routing() -> None:
     assert groups["convs"] == [] and groups["critic_head"] == []
     b = random_batch()
     state = torch.rand(8, 5)
-    m.update(type(b)(obs=state, action=b.action, reward=b.reward, next_obs=state, not_done=b.not_done, discount=b.discount))
+    m.update(
+        type(b)(
+            obs=state,
+            action=b.action,
+            reward=b.reward,
+            next_obs=state,
+            not_done=b.not_done,
+            discount=b.discount,
+        )
+    )
     assert m.counters.updates == 1
 
 
@@ -88,7 +101,9 @@ def test_actor_update_frequency_and_counter() -> None:
         keys.append("train/actor_loss" in metrics)
     assert keys == [True, False, True, False]  # every actor_update_freq=2 updates, from the first
     assert m.counters.updates == 4
-    assert any(not torch.equal(a, b) for a, b in zip(actor_before, m.actor.parameters(), strict=True))
+    assert any(
+        not torch.equal(a, b) for a, b in zip(actor_before, m.actor.parameters(), strict=True)
+    )
 
 
 def test_targets_move_only_by_ema() -> None:
@@ -109,7 +124,12 @@ def test_soft_update_arithmetic() -> None:
 
 class _FakeModule:
     def __init__(self, m: SACModule) -> None:
-        self.critic, self.critic_target, self.aux, self.counters = m.critic, m.critic_target, m.aux, m.counters
+        self.critic, self.critic_target, self.aux, self.counters = (
+            m.critic,
+            m.critic_target,
+            m.aux,
+            m.counters,
+        )
 
 
 def test_target_ema_callback_taus_and_frequency() -> None:
@@ -130,9 +150,13 @@ def test_target_ema_callback_taus_and_frequency() -> None:
     assert all(torch.equal(a, b) for a, b in zip(q_t, m.critic_target.q.parameters(), strict=True))
     m.counters.updates = 3  # index 2: a target step
     cb.on_train_batch_end(None, fake, None, None, 0)
-    for old, new, on in zip(q_t, m.critic_target.q.parameters(), m.critic.q.parameters(), strict=True):
+    for old, new, on in zip(
+        q_t, m.critic_target.q.parameters(), m.critic.q.parameters(), strict=True
+    ):
         torch.testing.assert_close(new, old + 0.01 * (on - old))
-    for old, new, on in zip(e_t, m.critic_target.encoder.parameters(), m.critic.encoder.parameters(), strict=True):
+    for old, new, on in zip(
+        e_t, m.critic_target.encoder.parameters(), m.critic.encoder.parameters(), strict=True
+    ):
         torch.testing.assert_close(new, old + 0.05 * (on - old))
     aux_targets = [p for _, t in m.aux.ema_pairs() for p in t.parameters()]
     aux_online = [p for o, _ in m.aux.ema_pairs() for p in o.parameters()]
@@ -144,8 +168,14 @@ def test_non_finite_loss_is_reported_with_name_and_step() -> None:
     m = make_module()
     b = random_batch()
     m.counters.env_steps = 1234
-    bad = type(b)(obs=b.obs, action=b.action, reward=b.reward * float("nan"), next_obs=b.next_obs,
-                  not_done=b.not_done, discount=b.discount)
+    bad = type(b)(
+        obs=b.obs,
+        action=b.action,
+        reward=b.reward * float("nan"),
+        next_obs=b.next_obs,
+        not_done=b.not_done,
+        discount=b.discount,
+    )
     m.metrics.add(m.update(bad), env_step=1234)
     with pytest.raises(NonFiniteLossError, match=r"non-finite critic_loss at env step 1234"):
         m.check_finite()

@@ -7,6 +7,7 @@ RAD (`augment.kind=crop|translate`) and S2R / other auxiliaries (`aux` set).
 from __future__ import annotations
 
 import copy
+import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -108,6 +109,7 @@ class SACModule(L.LightningModule):
         self.log_every = log_every
         self.metrics = MetricAccumulator()
         self._standalone_opts: list[torch.optim.Optimizer] | None = None
+        self._last_flush: tuple[float, int, int] | None = None  # (time, env steps, updates)
 
     # ----------------------------------------------------------------------------- optimisers
     def configure_optimizers(self) -> list[torch.optim.Optimizer]:
@@ -249,6 +251,13 @@ class SACModule(L.LightningModule):
         if row is None:
             return
         env_step = self.counters.total_env_steps
+        now = time.perf_counter()
+        if self._last_flush is not None:
+            t0, steps0, updates0 = self._last_flush
+            dt = max(now - t0, 1e-9)
+            row["perf/env_steps_per_s"] = (env_step - steps0) / dt
+            row["perf/updates_per_s"] = (self.counters.updates - updates0) / dt
+        self._last_flush = (now, env_step, self.counters.updates)
         row["env_step"] = float(env_step)
         row["updates"] = float(self.counters.updates)
         for logger in self.loggers:

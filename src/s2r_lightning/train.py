@@ -7,6 +7,7 @@
 
 from __future__ import annotations
 
+import logging
 import sys
 import warnings
 from pathlib import Path
@@ -75,6 +76,12 @@ def _trainer(cfg: DictConfig, callbacks: list[L.Callback]) -> L.Trainer:
 def train(cfg: DictConfig) -> dict[str, Any]:
     """Run (or resume) one training run; return its final counters and evaluation history."""
     validate(cfg)
+    if not cfg.logger.progress:  # quiet mode (CI): no Lightning banners either
+        logging.getLogger("lightning.pytorch").setLevel(logging.WARNING)
+        logging.getLogger("lightning.fabric").setLevel(logging.WARNING)
+        from absl import logging as absl_logging  # dm_control's backend banner
+
+        absl_logging.set_verbosity(absl_logging.WARNING)
     ckpt_path = _check_run_dir(cfg)
     L.seed_everything(int(cfg.seed), workers=False, verbose=False)
     # Built before the run directory exists: a bad task or background source leaves nothing behind.
@@ -121,6 +128,9 @@ def train(cfg: DictConfig) -> dict[str, Any]:
     with warnings.catch_warnings():
         # An env-interaction stream lives in the main process by design (num_workers=0).
         warnings.filterwarnings("ignore", message=".*does not have many workers.*")
+        # training_step(dataloader_iter) is deliberate: nothing is prefetched (see module.py).
+        warnings.filterwarnings("ignore", message=".*dataloader_iter.*")
+        warnings.filterwarnings("ignore", message=".*LeafSpec.*")
         trainer.fit(module, datamodule=datamodule, ckpt_path=str(ckpt_path) if ckpt_path else None,
                     weights_only=False)
     return {"counters": counters.state_dict(), "eval": evaluation.history, "run_dir": str(run_dir)}

@@ -74,7 +74,9 @@ class Collector:
                 raise RuntimeError("Collector.policy is unset: attach the module's act() first")
             action = self.policy(obs)
         step = self.env.step(action)
-        self.buffer.add(action, step.reward, self._newest_frame(step.obs), step.terminated, step.truncated)
+        self.buffer.add(
+            action, step.reward, self._newest_frame(step.obs), step.terminated, step.truncated
+        )
         self._step = step
         self.counters.policy_steps += 1
         self.counters.env_steps += self.env.action_repeat

@@ -75,6 +75,9 @@ class EnvDataModule(L.LightningDataModule):
             world = trainer.world_size if trainer is not None else 1
             device = trainer.strategy.root_device if trainer is not None else torch.device("cpu")
             self.collector = self._make_collector(rank, world, device)
+            if trainer is not None:
+                # The stream acts with the learner's current policy; the learner never steps envs.
+                self.collector.policy = trainer.lightning_module.act_numpy
         if self._pending_state is not None:
             self._apply_state(self._pending_state)
             self._pending_state = None
@@ -89,7 +92,10 @@ class EnvDataModule(L.LightningDataModule):
     def state_dict(self) -> dict[str, Any]:
         assert self.collector is not None
         self.collector.buffer.flush()
-        return {"collector": self.collector.state_dict(), "buffer": self.collector.buffer.state_dict()}
+        return {
+            "collector": self.collector.state_dict(),
+            "buffer": self.collector.buffer.state_dict(),
+        }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         if self.collector is None:

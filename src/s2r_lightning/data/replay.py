@@ -177,7 +177,9 @@ class FrameReplayBuffer:
         if t <= lo:
             return 0
         a, n = lo % cap, t - lo
-        firsts = int(self._first[a : a + n].sum()) + int(self._first[: max(0, a + n - cap)].sum())
+        firsts = np.count_nonzero(self._first[a : a + n]) + np.count_nonzero(
+            self._first[: max(0, a + n - cap)]
+        )
         # Only j < lo + frame_stack (stack reaches below lo) or j > t - n_step (window unwritten)
         # can be invalid without being a first slot.
         edge = np.union1d(
@@ -226,13 +228,10 @@ class FrameReplayBuffer:
             slots = np.maximum(
                 np.concatenate([j[:, None] - 1 + back, (j + k - 1)[:, None] + back], 1), es
             )
-        idx = np.concatenate([slots % cap, (j % cap)[:, None]], 1)
         scalars = np.stack([ret, 1.0 - term, self._powers[k]], 1).astype(np.float32)
-        st = self._storage
-        idx_t = self._to(idx, st.device)  # one small index transfer; frames never leave st.device
-        frames = st.frames.index_select(0, idx_t[:, :-1].reshape(-1))
+        frames, action = self._storage.gather((slots % cap).reshape(-1), j % cap)
         frames = frames.view(b, -1, *self.frame_shape).to(self.device)
-        action = st.actions.index_select(0, idx_t[:, -1]).to(self.device)
+        action = action.to(self.device)
         sc = self._to(scalars, self.device)
         out = (b, fs * self.frame_shape[0], *self.frame_shape[1:])
         nxt = frames[:, 1:] if self.n_step == 1 else frames[:, fs:]

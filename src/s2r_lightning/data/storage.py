@@ -7,7 +7,9 @@ Every backend holds, per physical slot p in [0, capacity):
                                        (-1 = never). It is written last, so it is the commit mark
                                        that tells a reopened memmap which bytes are trustworthy.
 `frames` and `actions` are exposed as torch tensors on `self.device` (host backends wrap their
-numpy / memmap arrays without copying), so the buffer has one gather path for all backends.
+numpy / memmap arrays without copying). `gather` is the one read path: host backends use np.take
+(a memcpy per frame, several times faster than torch's CPU index_select on uint8), the device
+backend ships the small index array once and gathers on the device.
 """
 
 from __future__ import annotations
@@ -36,6 +38,15 @@ class SlotStorage:
         self.frames: torch.Tensor
         self.actions: torch.Tensor
         self.slot_ids: np.ndarray
+        self._host: tuple[np.ndarray, np.ndarray]  # numpy views of (frames, actions), host only
+
+    def gather(self, frame_pos: np.ndarray, action_pos: np.ndarray) -> tuple[torch.Tensor, ...]:
+        """frames (N, *frame_shape) at positions frame_pos (N,), actions (B, A) at action_pos."""
+        frames, actions = self._host
+        return (
+            torch.from_numpy(np.take(frames, frame_pos, axis=0)),
+            torch.from_numpy(np.take(actions, action_pos, axis=0)),
+        )
 
     def write(self, pos: int, slot: int, frame: np.ndarray, action: np.ndarray | None) -> None:
         """Write one slot; `action` is None for an episode's first frame (left as zeros).
@@ -95,10 +106,11 @@ class RamStorage(SlotStorage):
 
     def __init__(self, **kw) -> None:
         super().__init__(**kw)
-        self.frames = torch.from_numpy(
-            np.zeros((self.capacity, *self.frame_shape), dtype=self.frame_dtype)
+        self._host = (
+            np.zeros((self.capacity, *self.frame_shape), dtype=self.frame_dtype),
+            np.zeros((self.capacity, self.action_dim), np.float32),
         )
-        self.actions = torch.from_numpy(np.zeros((self.capacity, self.action_dim), np.float32))
+        self.frames, self.actions = (torch.from_numpy(a) for a in self._host)
         self.slot_ids = np.full(self.capacity, -1, dtype=np.int64)
 
 
@@ -117,9 +129,8 @@ class MemmapStorage(SlotStorage):
         self.directory.mkdir(parents=True, exist_ok=True)
         frames = self._open("frames", (self.capacity, *self.frame_shape), self.frame_dtype, 0)
         actions = self._open("actions", (self.capacity, self.action_dim), np.dtype(np.float32), 0)
-        self._maps = [frames, actions]
-        self.frames = torch.from_numpy(frames)
-        self.actions = torch.from_numpy(actions)
+        self._maps, self._host = [frames, actions], (frames, actions)
+        self.frames, self.actions = torch.from_numpy(frames), torch.from_numpy(actions)
         self.slot_ids = self._open("slot_ids", (self.capacity,), np.dtype(np.int64), -1)
         self._maps.append(self.slot_ids)
 
@@ -158,6 +169,17 @@ class DeviceStorage(SlotStorage):
         )
         # Host-side: the sampler reads it; it never travels per batch.
         self.slot_ids = np.full(self.capacity, -1, dtype=np.int64)
+
+    def gather(self, frame_pos: np.ndarray, action_pos: np.ndarray) -> tuple[torch.Tensor, ...]:
+        # One small host->device index transfer (pinned + async on CUDA, so the host never waits);
+        # the frames are gathered where they live.
+        idx = torch.from_numpy(np.concatenate([frame_pos, action_pos]))
+        if self.device.type == "cuda":
+            idx = idx.pin_memory().to(self.device, non_blocking=True)
+        else:
+            idx = idx.to(self.device)
+        n = len(frame_pos)
+        return self.frames.index_select(0, idx[:n]), self.actions.index_select(0, idx[n:])
 
 
 def make_storage(

@@ -96,8 +96,8 @@ def _rgb(image: np.ndarray) -> np.ndarray:
     """Any decoded image (H, W), (H, W, 1), (H, W, 3) or (H, W, 4) -> (H, W, 3) uint8."""
     image = np.asarray(image)
     if image.dtype != np.uint8:
-        scale = 255.0 / max(float(image.max()), 1.0) if image.dtype.kind in "iu" else 255.0
-        image = np.clip(image * scale, 0, 255).astype(np.uint8)
+        top = np.iinfo(image.dtype).max if image.dtype.kind in "iu" else 1.0  # floats: [0, 1]
+        image = np.clip(image.astype(np.float64) * (255.0 / top), 0, 255).round().astype(np.uint8)
     if image.ndim == 2:
         image = image[..., None]
     image = image[..., :3]

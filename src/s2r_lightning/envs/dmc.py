@@ -123,6 +123,15 @@ class DMCEnv:
 
     Build it with make_env(). Every policy step renders once, after the last repeated physics
     step; with a background, a segmentation render adds the exact background mask.
+
+    Attributes:
+        observation_shape: (frame_stack * 3, H, W) uint8 pixels, or (D,) float32 state.
+        frame_shape:       (3, H, W) one frame, or (D,).
+        action_shape:      (A,); actions in [-1, 1], mapped onto the action spec's bounds.
+        action_repeat:     env steps per policy step.
+        frame_stack:       frames per observation (1 for state).
+        max_policy_steps:  policy steps per episode (episode_length // action_repeat).
+        physics:           the dm_control Physics (read it; stepping it bypasses the wrapper).
     """
 
     def __init__(self, env: Any, *, task: str, config: dict[str, Any], background: Any) -> None:
@@ -151,6 +160,7 @@ class DMCEnv:
     def render_frame(self, size: int | None = None) -> np.ndarray:
         """The current view, (size, size, 3) uint8 (default image_size), background included."""
         size = self.image_size if size is None else size
+        _check_positive("size", size)
         rgb = self._renderer.rgb(size, size)
         if self._background is None:
             return rgb

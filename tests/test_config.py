@@ -1,0 +1,126 @@
+"""Config groups compose and instantiate; bad input is one clear line, exit 2, nothing on disk."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from cfg import compose_cfg
+
+from s2r_lightning import build
+from s2r_lightning.config import ConfigError, group_options, validate
+from s2r_lightning.module import SACModule
+
+ENV = {**os.environ, "HYDRA_FULL_ERROR": "0"}
+
+
+def run_cli(*args: str, cwd: Path) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "s2r_lightning.train", *args], cwd=cwd, env=ENV,
+        capture_output=True, text=True, timeout=300,
+    )
+
+
+@pytest.mark.parametrize("group", ["task", "agent", "setting", "trainer", "logger", "preset"])
+def test_every_group_option_composes_and_validates(group: str) -> None:
+    options = group_options(group)
+    assert options, group
+    for option in options:
+        if group == "task" and option == "generic":
+            cfg = compose_cfg(["task=hopper_stand"])
+            assert cfg.task.name == "hopper_stand"
+        else:
+            cfg = compose_cfg([f"{group}={option}"])
+        validate(cfg)
+
+
+@pytest.mark.parametrize("agent", group_options("agent"))
+def test_every_agent_instantiates(agent: str) -> None:
+    cfg = compose_cfg([f"agent={agent}", "agent.hidden_dim=16"])
+    obs_shape = (5,) if cfg.agent.obs == "state" else (9, build.render_size(cfg), build.render_size(cfg))
+    aux = build.aux_loss(cfg, feature_dim=cfg.agent.feature_dim, action_dim=2)
+    module = SACModule(obs_shape=obs_shape, action_dim=2, hp=build.hyper(cfg), aux=aux)
+    assert (module.aux is None) == (cfg.agent.aux.name == "none")
+    if aux is not None:
+        assert aux.n_views == cfg.agent.aux.n_views
+
+
+def test_task_defaults_follow_the_reference() -> None:
+    expected = {"cartpole_swingup": 8, "cup_catch": 4, "cheetah_run": 4, "finger_spin": 2,
+                "reacher_easy": 4, "walker_walk": 2, "walker_run": 2}
+    for task, repeat in expected.items():
+        cfg = compose_cfg([f"task={task}"])
+        assert cfg.task.action_repeat == repeat
+        assert (cfg.env.image_size, cfg.agent.crop_size, cfg.env.frame_stack, cfg.env.episode_length) == (100, 84, 3, 1000)
+    assert compose_cfg(["task=cheetah_run"]).task.critic_lr == pytest.approx(2e-4)
+    assert compose_cfg([]).agent.name == "s2r" and compose_cfg([]).task.name == "cup_catch"
+
+
+@pytest.mark.parametrize(
+    ("overrides", "key"),
+    [
+        (["seed=abc"], "seed"),
+        (["steps=-5"], "steps"),
+        (["replay.storage=tape"], "replay.storage"),
+        (["agent.augment=blur"], "agent.augment"),
+        (["agent.crop_size=120"], "agent.crop_size"),
+        (["agent=s2r", "agent.aux.n_views=1"], "agent.aux.n_views"),
+        (["agent=s2r_ceb", "agent.aux.n_views=2"], "agent.aux.n_views"),
+        (["agent.aux.objective=vib"], "agent.aux.objective"),
+        (["setting=image", "setting.background.source_dir=/nonexistent/dir"], "setting.background.source_dir"),
+        (["agent=state_sac", "setting=video"], "setting"),
+    ],
+)
+def test_validate_names_the_key(overrides: list[str], key: str) -> None:
+    with pytest.raises(ConfigError, match=key.replace(".", r"\.")):
+        validate(compose_cfg(overrides))
+
+
+@pytest.mark.parametrize(
+    ("args", "must_name", "allowed"),
+    [
+        (["task=nope_task"], "task", "cup_catch"),
+        (["agent=nope"], "agent", "state_sac"),
+        (["setting=foggy"], "setting", "video"),
+        (["seed=abc"], "seed", "integer"),
+        (["setting=image", "setting.background.source_dir=/nonexistent/bg"], "setting.background.source_dir", "directory"),
+    ],
+)
+def test_cli_bad_input_is_one_line_exit_2_and_leaves_nothing(tmp_path: Path, args: list[str], must_name: str, allowed: str) -> None:
+    run_dir = tmp_path / "run"
+    proc = run_cli(*args, f"run_dir={run_dir}", "logger.progress=false", cwd=tmp_path)
+    assert proc.returncode == 2, proc.stderr
+    lines = [ln for ln in proc.stderr.strip().splitlines() if ln.startswith("error:")]
+    assert len(lines) == 1, proc.stderr
+    assert must_name in lines[0] and allowed in lines[0]
+    assert not run_dir.exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == []  # no stray log or output folders
+
+
+def test_empty_background_dir_is_refused(tmp_path: Path) -> None:
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    with pytest.raises(ConfigError, match=r"setting\.background\.source_dir.*no \.mp4/\.avi/\.gif"):
+        validate(compose_cfg(["setting=video", f"setting.background.source_dir={empty}"]))
+
+
+def test_cfg_job_prints_resolved_config_without_running(tmp_path: Path) -> None:
+    run_dir = tmp_path / "run"
+    proc = run_cli("task=walker_walk", "agent=rad", "setting=image", f"run_dir={run_dir}", "--cfg", "job", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert "name: walker_walk" in proc.stdout and "name: rad" in proc.stdout and "kind: image" in proc.stdout
+    assert "action_repeat: 2" in proc.stdout
+    assert not run_dir.exists()
+
+
+def test_existing_run_dir_is_refused(tmp_path: Path) -> None:
+    run_dir = tmp_path / "run"
+    run_dir.mkdir()
+    (run_dir / "config.yaml").write_text("seed: 1\n")
+    proc = run_cli(f"run_dir={run_dir}", "logger.progress=false", cwd=tmp_path)
+    assert proc.returncode == 2
+    assert "already holds a run" in proc.stderr and "resume=last" in proc.stderr
+    assert (run_dir / "config.yaml").read_text() == "seed: 1\n"  # untouched

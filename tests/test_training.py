@@ -1,0 +1,76 @@
+"""End-to-end training on tiny configs: counters, budget, logging contract, eval, checkpoints."""
+
+from __future__ import annotations
+
+import csv
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+from cfg import TINY, compose_cfg
+
+from s2r_lightning.train import train
+
+
+def read_rows(path: Path) -> list[dict[str, str]]:
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def test_rad_run_contract(tmp_path: Path) -> None:
+    run_dir = tmp_path / "run"
+    cfg = compose_cfg([*TINY, "agent=rad", "task=cup_catch", f"run_dir={run_dir}"])
+    out = train(cfg)
+    c = out["counters"]
+    # The stream ends exactly when the env-step budget is spent (160 env steps = 40 policy steps).
+    assert c["env_steps"] == 160 and c["policy_steps"] == 40
+    # One update per policy step once init_steps (10) random steps are collected.
+    assert c["updates"] == 40 - 10 + 1
+    assert c["episodes"] == 160 // 80
+    rows = read_rows(run_dir / "metrics.csv")
+    assert rows and all(r["env_step"] != "" for r in rows)  # every row carries env_step
+    evals = [r for r in rows if r["eval/episode_return"] != ""]
+    assert [float(r["env_step"]) for r in evals] == [80.0, 160.0]
+    assert all(r["eval/episode_return_std"] != "" for r in evals)
+    train_eps = [r for r in rows if r["train/episode_return"] != ""]
+    assert [float(r["train/episode_length"]) for r in train_eps] == [80.0, 80.0]
+    losses = [r for r in rows if r["train/critic_loss"] != ""]
+    assert losses and all(r["train/alpha"] != "" and r["train/q1"] != "" for r in losses)
+    assert any(r["train/actor_loss"] != "" and r["train/entropy"] != "" for r in losses)
+    assert any(r.get("perf/env_steps_per_s", "") != "" for r in losses)
+    videos = sorted(p.name for p in (run_dir / "videos").iterdir())
+    assert videos == ["eval_000000080.mp4", "eval_000000160.mp4"]
+    assert (run_dir / "checkpoints" / "last.ckpt").is_file()
+    assert (run_dir / "config.yaml").is_file()
+    assert list((run_dir / "tensorboard").glob("events.out.tfevents.*"))
+    ckpt = torch.load(run_dir / "checkpoints" / "last.ckpt", weights_only=False, map_location="cpu")
+    assert ckpt["counters"]["env_steps"] == 160 and ckpt["counters"]["updates"] == c["updates"]
+
+
+def test_tensorboard_x_axis_is_env_steps(tmp_path: Path) -> None:
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    run_dir = tmp_path / "run"
+    train(compose_cfg([*TINY, "agent=state_sac", f"run_dir={run_dir}", "steps=120", "env.episode_length=40"]))
+    acc = EventAccumulator(str(run_dir / "tensorboard"))
+    acc.Reload()
+    steps = [e.step for e in acc.Scalars("eval/episode_return")]
+    assert steps == [80, 120]
+    assert acc.Scalars("train/episode_return")
+
+
+@pytest.mark.parametrize("agent", ["rad", "pixel_sac", "state_sac", "s2r"])
+def test_cli_smoke_each_agent(tmp_path: Path, agent: str) -> None:
+    run_dir = tmp_path / "run"
+    proc = subprocess.run(
+        [sys.executable, "-m", "s2r_lightning.train", f"agent={agent}", f"run_dir={run_dir}", *TINY],
+        cwd=tmp_path, capture_output=True, text=True, timeout=300, env={**os.environ},
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    rows = read_rows(run_dir / "metrics.csv")
+    assert [float(r["env_step"]) for r in rows if r["eval/episode_return"] != ""] == [80.0, 160.0]
+    if agent == "s2r":
+        assert any(r.get("train/s2r/loss", "") != "" for r in rows)
