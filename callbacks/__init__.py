@@ -3,6 +3,7 @@
 from s2r_lightning.callbacks.beta_schedule import BetaSchedule, ExponentialSchedule
 from s2r_lightning.callbacks.checkpoint import EnvStepCheckpoint
 from s2r_lightning.callbacks.evaluation import Evaluation
+from s2r_lightning.callbacks.graceful_stop import GracefulStop
 from s2r_lightning.callbacks.progress import EnvStepProgress, TrainEpisodeLogger
 from s2r_lightning.callbacks.target_ema import TargetEMA, soft_update
 
@@ -12,6 +13,7 @@ __all__ = [
     "EnvStepProgress",
     "Evaluation",
     "ExponentialSchedule",
+    "GracefulStop",
     "TargetEMA",
     "TrainEpisodeLogger",
     "soft_update",

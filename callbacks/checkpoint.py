@@ -3,6 +3,8 @@
 Lightning's ModelCheckpoint counts optimiser steps (several per update under manual
 optimisation), so the cadence here comes from the project's env-step counter. Every write goes
 to a temporary file that is renamed into place: a crash mid-write never corrupts `last.ckpt`.
+Under DDP rank 0 writes the checkpoint and every other rank r writes its own env / buffer / RNG
+state beside it (`<name>.rank<r>`): each rank resumes its own stream.
 """
 
 from __future__ import annotations
@@ -12,6 +14,25 @@ from pathlib import Path
 from typing import Any
 
 import lightning as L
+import torch
+
+
+def _atomic_link(src: Path, dst: Path) -> None:
+    """Give `src`'s bytes the name `dst` atomically (hard link + rename; copy if no links)."""
+    tmp = dst.with_name(dst.name + ".tmp")
+    if tmp.exists():
+        tmp.unlink()
+    try:
+        os.link(src, tmp)
+    except OSError:  # filesystems without hard links
+        import shutil
+
+        shutil.copyfile(src, tmp)
+    os.replace(tmp, dst)
+
+
+def rank_sidecar(path: str | Path, rank: int) -> Path:
+    return Path(f"{path}.rank{rank}")
 
 
 class EnvStepCheckpoint(L.Callback):
@@ -31,20 +52,27 @@ class EnvStepCheckpoint(L.Callback):
         return self.directory / "last.ckpt"
 
     def save(self, trainer: L.Trainer, pl_module: Any) -> Path:
-        """Checkpoint now (all ranks call this; rank 0 writes). Refuses after a non-finite loss."""
+        """Checkpoint now (all ranks call this). Refuses after a non-finite loss."""
         pl_module.check_finite()  # a NaN run must never overwrite the last good checkpoint
+        for logger in trainer.loggers:
+            logger.save()  # the rows up to this env step are on disk with the checkpoint
         step = pl_module.counters.total_env_steps
         self._last_saved_step = step
         final = self.directory / f"step_{step:09d}.ckpt"
-        tmp = final.with_suffix(".ckpt.tmp")
-        trainer.save_checkpoint(tmp, weights_only=False)
+        if trainer.world_size > 1:
+            pl_module.assert_ranks_in_sync()
+        if trainer.global_rank > 0:
+            self.directory.mkdir(parents=True, exist_ok=True)
+            side = rank_sidecar(final, trainer.global_rank)
+            tmp = side.with_name(side.name + ".tmp")
+            torch.save(trainer.datamodule.state_dict(), tmp)
+            os.replace(tmp, side)
+            _atomic_link(side, rank_sidecar(self.last_path, trainer.global_rank))
+        tmp = final.with_name(final.name + ".tmp")
+        trainer.save_checkpoint(tmp, weights_only=False)  # rank 0 writes; a barrier inside
         if trainer.is_global_zero:
             os.replace(tmp, final)
-            last_tmp = self.directory / "last.ckpt.tmp"
-            if last_tmp.exists():
-                last_tmp.unlink()
-            os.link(final, last_tmp)  # a second name for the same bytes, then an atomic rename
-            os.replace(last_tmp, self.last_path)
+            _atomic_link(final, self.last_path)
             self._prune()
         trainer.strategy.barrier("s2r_checkpoint")
         return final
@@ -53,6 +81,8 @@ class EnvStepCheckpoint(L.Callback):
         kept = sorted(self.directory.glob("step_*.ckpt"))
         for old in kept[: -self.keep_last]:
             old.unlink()
+            for side in self.directory.glob(old.name + ".rank*"):
+                side.unlink()
 
     def on_train_batch_end(self, trainer: L.Trainer, pl_module: Any, outputs: Any, batch: Any, batch_idx: int) -> None:
         t = pl_module.counters.total_env_steps
@@ -60,6 +90,8 @@ class EnvStepCheckpoint(L.Callback):
             self.save(trainer, pl_module)
 
     def on_train_end(self, trainer: L.Trainer, pl_module: Any) -> None:
+        if pl_module.stop_requested:  # GracefulStop already checkpointed this step
+            return
         if self.save_on_end and pl_module.counters.total_env_steps != self._last_saved_step:
             self.save(trainer, pl_module)
 

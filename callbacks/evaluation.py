@@ -112,6 +112,8 @@ class Evaluation(L.Callback):
             self.evaluate(pl_module)
 
     def on_train_end(self, trainer: L.Trainer, pl_module: Any) -> None:
+        if pl_module.stop_requested:  # interrupted: the resumed run evaluates on schedule
+            return
         if trainer.is_global_zero and pl_module.counters.total_env_steps != self._last_eval_step:
             self.evaluate(pl_module)
 

@@ -122,6 +122,10 @@ def collector_factory(cfg: DictConfig, counters: Counters, first_env: Any | None
 
     def make(rank: int, world_size: int, device: torch.device) -> Collector:
         seed = int(cfg.seed) + 1000 * rank
+        if rank > 0:  # its own crops and policy noise; parameters are rank 0's (DDP broadcast)
+            import lightning as L
+
+            L.seed_everything(seed, workers=False, verbose=False)
         env = first_env if (rank == 0 and first_env is not None) else make_env(cfg, seed=seed, split="train")
         counters.world_size = world_size
         buf = buffer(cfg, env, device=device, rank=rank, seed=seed)

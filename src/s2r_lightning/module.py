@@ -110,6 +110,9 @@ class SACModule(L.LightningModule):
         self.metrics = MetricAccumulator()
         self._standalone_opts: list[torch.optim.Optimizer] | None = None
         self._last_flush: tuple[float, int, int] | None = None  # (time, env steps, updates)
+        self.stop_requested = False  # set by GracefulStop (SIGINT / SIGTERM)
+        #: the resolved run config, stored in checkpoints so a resume can say what changed
+        self.run_config: dict[str, Any] | None = None
 
     # ----------------------------------------------------------------------------- optimisers
     def configure_optimizers(self) -> list[torch.optim.Optimizer]:
@@ -270,6 +273,16 @@ class SACModule(L.LightningModule):
     # ----------------------------------------------------------------------------- checkpoint
     def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:
         checkpoint["counters"] = self.counters.state_dict()
+        checkpoint["run_config"] = self.run_config
+
+    @torch.no_grad()
+    def assert_ranks_in_sync(self) -> None:
+        """DDP: every rank must hold the same parameters, targets and temperature."""
+        flat = torch.cat([t.detach().float().flatten() for t in self.state_dict().values() if t.is_floating_point()])
+        probe = torch.stack([flat.sum(), flat.square().sum(), flat[::97].sum()])
+        gathered = self.all_gather(probe)  # (world, 3)
+        if not torch.equal(gathered.min(0).values, gathered.max(0).values):
+            raise RuntimeError(f"DDP ranks diverged at env step {self.counters.total_env_steps}: {gathered.tolist()}")
 
     def on_load_checkpoint(self, checkpoint: dict[str, Any]) -> None:
         if "counters" in checkpoint:

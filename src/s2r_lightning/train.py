@@ -15,13 +15,14 @@ from typing import Any
 
 import lightning as L
 import numpy as np
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 
 from s2r_lightning import build
 from s2r_lightning.callbacks import (
     EnvStepCheckpoint,
     EnvStepProgress,
     Evaluation,
+    GracefulStop,
     TargetEMA,
     TrainEpisodeLogger,
 )
@@ -47,24 +48,73 @@ def _check_run_dir(cfg: DictConfig) -> Path | None:
     return path
 
 
-def _loggers(cfg: DictConfig) -> list[Any]:
-    from lightning.pytorch.loggers import CSVLogger, TensorBoardLogger
+#: config sections a resumed run must share with its checkpoint (the rest may change: budget,
+#: evaluation and checkpoint cadence, logging, accelerator)
+RESUME_KEYS = ("seed", "task", "agent", "setting", "env", "replay", "trainer.devices", "trainer.num_nodes")
+
+
+def _flatten(d: Any, prefix: str = "") -> dict[str, Any]:
+    if not isinstance(d, dict):
+        return {prefix: d}
+    out: dict[str, Any] = {}
+    for k, v in d.items():
+        out.update(_flatten(v, f"{prefix}.{k}" if prefix else str(k)))
+    return out
+
+
+def _resume_state(cfg: DictConfig, ckpt_path: Path) -> int:
+    """Check the checkpoint was made by this config; return its env step (total over ranks)."""
+    import torch
+
+    ckpt = torch.load(ckpt_path, map_location="cpu", weights_only=False, mmap=True)
+    saved = ckpt.get("run_config")
+    if saved is None or "counters" not in ckpt:
+        raise ConfigError(f"resume={str(ckpt_path)!r} is not an s2r-lightning checkpoint; allowed: a checkpoint of this project")
+    diffs = []
+    for key in RESUME_KEYS:
+        a, b = _flatten(OmegaConf.select(OmegaConf.create(saved), key)), _flatten(OmegaConf.select(cfg, key))
+        for sub in sorted(set(a) | set(b)):
+            if a.get(sub) != b.get(sub):
+                diffs.append(f"{key}{'.' + sub if sub else ''}: {a.get(sub)!r} -> {b.get(sub)!r}")
+    if diffs and not cfg.allow_config_change:
+        shown = "; ".join(diffs[:6]) + ("; ..." if len(diffs) > 6 else "")
+        raise ConfigError(f"resume: the checkpoint was made with another config ({shown}); allowed: the same config, or allow_config_change=true")
+    c = ckpt["counters"]
+    return int(c["env_steps"]) * int(c.get("world_size", 1))
+
+
+def _loggers(cfg: DictConfig, resume_step: int | None) -> list[Any]:
+    from lightning.pytorch.loggers import TensorBoardLogger
+
+    from s2r_lightning.loggers import RunCSVLogger
 
     loggers: list[Any] = []
     if cfg.logger.csv:
-        loggers.append(CSVLogger(save_dir=cfg.run_dir, name="", version=""))
+        loggers.append(RunCSVLogger(cfg.run_dir, keep_until_env_step=resume_step))
     if cfg.logger.tensorboard:
-        loggers.append(TensorBoardLogger(save_dir=cfg.run_dir, name="tensorboard", version="", default_hp_metric=False))
+        # purge_step: TensorBoard hides events a killed run wrote after its last checkpoint.
+        extra = {"purge_step": resume_step + 1} if resume_step is not None else {}
+        loggers.append(TensorBoardLogger(save_dir=cfg.run_dir, name="tensorboard", version="", default_hp_metric=False, **extra))
     return loggers
 
 
-def _trainer(cfg: DictConfig, callbacks: list[L.Callback]) -> L.Trainer:
+def _strategy(name: str) -> Any:
+    """`ddp` runs several backward passes per step (critic, actor, alpha, aux), each reaching only
+    part of the parameters: DDP must look for unused parameters at every backward."""
+    if name == "ddp":
+        from lightning.pytorch.strategies import DDPStrategy
+
+        return DDPStrategy(find_unused_parameters=True)
+    return name
+
+
+def _trainer(cfg: DictConfig, callbacks: list[L.Callback], resume_step: int | None) -> L.Trainer:
     t = cfg.trainer
     try:
         return L.Trainer(
             max_epochs=1, accelerator=t.accelerator, devices=t.devices, num_nodes=t.num_nodes,
-            strategy=t.strategy, precision=t.precision, deterministic=t.deterministic,
-            logger=_loggers(cfg) or False, callbacks=callbacks, enable_checkpointing=False,
+            strategy=_strategy(str(t.strategy)), precision=t.precision, deterministic=t.deterministic,
+            logger=_loggers(cfg, resume_step) or False, callbacks=callbacks, enable_checkpointing=False,
             enable_progress_bar=False, enable_model_summary=False, num_sanity_val_steps=0,
             limit_val_batches=0, log_every_n_steps=1, default_root_dir=cfg.run_dir,
         )
@@ -79,10 +129,12 @@ def train(cfg: DictConfig) -> dict[str, Any]:
     if not cfg.logger.progress:  # quiet mode (CI): no Lightning banners either
         logging.getLogger("lightning.pytorch").setLevel(logging.WARNING)
         logging.getLogger("lightning.fabric").setLevel(logging.WARNING)
+        logging.getLogger("OpenGL").setLevel(logging.WARNING)
         from absl import logging as absl_logging  # dm_control's backend banner
 
         absl_logging.set_verbosity(absl_logging.WARNING)
     ckpt_path = _check_run_dir(cfg)
+    resume_step = _resume_state(cfg, ckpt_path) if ckpt_path is not None else None
     L.seed_everything(int(cfg.seed), workers=False, verbose=False)
     # Built before the run directory exists: a bad task or background source leaves nothing behind.
     first_env = build.make_env(cfg, seed=int(cfg.seed), split="train")
@@ -93,6 +145,7 @@ def train(cfg: DictConfig) -> dict[str, Any]:
     aux = build.aux_loss(cfg, feature_dim=int(cfg.agent.feature_dim), action_dim=action_dim)
     module = SACModule(obs_shape=obs_shape, action_dim=action_dim, hp=hp, aux=aux, counters=counters,
                        log_every=int(cfg.logger.log_every))
+    module.run_config = OmegaConf.to_container(cfg, resolve=True)
     stream = StreamConfig(
         budget_env_steps=int(cfg.steps), init_steps=int(cfg.agent.init_steps),
         updates_per_step=int(cfg.agent.updates_per_step), batch_size=int(cfg.agent.batch_size),
@@ -118,8 +171,8 @@ def train(cfg: DictConfig) -> dict[str, Any]:
     beta = build.beta_callback(cfg)
     if beta is not None:
         callbacks.append(beta)
-    callbacks += [evaluation, checkpoint]
-    trainer = _trainer(cfg, callbacks)
+    callbacks += [evaluation, checkpoint, GracefulStop(checkpoint)]
+    trainer = _trainer(cfg, callbacks, resume_step)
 
     # Only now, with everything built and checked, does the run touch the disk.
     run_dir.mkdir(parents=True, exist_ok=True)

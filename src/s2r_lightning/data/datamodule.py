@@ -9,12 +9,14 @@ from __future__ import annotations
 
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import lightning as L
 import torch
 from torch.utils.data import DataLoader, IterableDataset
 
+from s2r_lightning import rng
 from s2r_lightning.data.collector import Collector
 
 
@@ -39,6 +41,8 @@ class ReplayStream(IterableDataset):
         super().__init__()
         self.collector = collector
         self.cfg = cfg
+        #: global RNG state to restore when iteration (re)starts: set by a checkpoint restore
+        self.pending_rng: dict[str, Any] | None = None
 
     def budget_policy_steps(self) -> int:
         """This rank's policy-step budget: budget / (world_size x action_repeat), rounded down."""
@@ -46,6 +50,11 @@ class ReplayStream(IterableDataset):
         return self.cfg.budget_env_steps // (c.counters.world_size * c.env.action_repeat)
 
     def __iter__(self) -> Iterator[Any]:
+        # Restore the RNG here, at the first next(): Lightning and the DataLoader have finished
+        # drawing from the global generators by then, so the run continues bit for bit.
+        if self.pending_rng is not None:
+            rng.restore(self.pending_rng)
+            self.pending_rng = None
         c = self.collector
         budget = self.budget_policy_steps()
         while c.counters.policy_steps < budget:
@@ -67,6 +76,8 @@ class EnvDataModule(L.LightningDataModule):
         self.cfg = cfg
         self.collector: Collector | None = None
         self._pending_state: dict[str, Any] | None = None
+        self._pending_rng: dict[str, Any] | None = None
+        self.stream: ReplayStream | None = None
 
     def setup(self, stage: str) -> None:
         if self.collector is None:
@@ -84,17 +95,22 @@ class EnvDataModule(L.LightningDataModule):
 
     def train_dataloader(self) -> DataLoader:
         assert self.collector is not None, "setup() builds the collector"
+        self.stream = ReplayStream(self.collector, self.cfg)
+        self.stream.pending_rng = self._pending_rng
+        self._pending_rng = None
         # batch_size=None: the stream yields whole batches; num_workers=0: the env, buffer and
         # policy live in this process (the policy runs on the module's device).
-        return DataLoader(ReplayStream(self.collector, self.cfg), batch_size=None, num_workers=0)
+        return DataLoader(self.stream, batch_size=None, num_workers=0)
 
-    # The datamodule's state is saved in and restored from Lightning checkpoints.
+    # The datamodule's state (this rank's env, buffer, sampler and RNG) is saved in and restored
+    # from checkpoints; ranks > 0 keep theirs in a sidecar file (see EnvStepCheckpoint).
     def state_dict(self) -> dict[str, Any]:
         assert self.collector is not None
-        self.collector.buffer.flush()
+        self.collector.buffer.flush()  # memmap: the bytes the checkpoint's prefix trusts are on disk
         return {
             "collector": self.collector.state_dict(),
             "buffer": self.collector.buffer.state_dict(),
+            "rng": rng.capture(),
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
@@ -105,5 +121,13 @@ class EnvDataModule(L.LightningDataModule):
 
     def _apply_state(self, state: dict[str, Any]) -> None:
         assert self.collector is not None
+        trainer = self.trainer
+        if trainer is not None and trainer.global_rank > 0:
+            # Lightning hands every rank rank 0's state; this rank's own lies beside the checkpoint.
+            side = Path(f"{trainer.ckpt_path}.rank{trainer.global_rank}")
+            if not side.is_file():
+                raise FileNotFoundError(f"resume: rank {trainer.global_rank} state {side} is missing")
+            state = torch.load(side, map_location="cpu", weights_only=False)
         self.collector.buffer.load_state_dict(state["buffer"])
         self.collector.load_state_dict(state["collector"])
+        self._pending_rng = state["rng"]

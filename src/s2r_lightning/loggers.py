@@ -1,0 +1,54 @@
+"""A CSV logger that continues a run: Lightning's deletes an existing metrics.csv on start.
+
+On resume the rows up to the checkpoint's env step are kept (rows a killed process wrote after
+its last checkpoint are dropped: the resumed run writes them again), and new rows are appended.
+"""
+
+from __future__ import annotations
+
+import csv
+import os
+from typing import Any
+
+from lightning.fabric.loggers.logger import rank_zero_experiment
+from lightning.pytorch.loggers import CSVLogger
+from lightning.pytorch.loggers.csv_logs import ExperimentWriter
+
+
+class _ContinuingWriter(ExperimentWriter):
+    def __init__(self, log_dir: str, keep_until_env_step: int | None) -> None:
+        self._keep_until = keep_until_env_step
+        super().__init__(log_dir=log_dir)
+
+    def _check_log_dir_exists(self) -> None:
+        if not os.path.isfile(self.metrics_file_path):
+            return
+        if self._keep_until is None:  # a new run: train.py refuses to reuse a run directory
+            os.remove(self.metrics_file_path)
+            return
+        with open(self.metrics_file_path, newline="") as f:
+            reader = csv.DictReader(f)
+            keys = list(reader.fieldnames or [])
+            rows = [r for r in reader if r.get("env_step") and float(r["env_step"]) <= self._keep_until]
+        tmp = self.metrics_file_path + ".tmp"
+        with open(tmp, "w", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=keys)
+            writer.writeheader()
+            writer.writerows(rows)
+        os.replace(tmp, self.metrics_file_path)
+        self.metrics_keys = keys
+
+
+class RunCSVLogger(CSVLogger):
+    """CSVLogger writing run_dir/metrics.csv, continuing it when the run resumes."""
+
+    def __init__(self, save_dir: str, *, keep_until_env_step: int | None = None, **kwargs: Any) -> None:
+        super().__init__(save_dir=save_dir, name="", version="", **kwargs)
+        self._keep_until = keep_until_env_step
+
+    @property
+    @rank_zero_experiment
+    def experiment(self) -> ExperimentWriter:  # type: ignore[override]
+        if self._experiment is None:
+            self._experiment = _ContinuingWriter(self.log_dir, self._keep_until)
+        return self._experiment
