@@ -178,38 +178,50 @@ def final_step(steps: int, repeat: int) -> int:
 
 def execute(todo: list[Run], jobs: int, env: dict[str, str]) -> None:
     """Run the CLI subprocesses, `jobs` at a time, longest (most policy steps) first."""
-    queue = sorted(todo, key=lambda r: -r.steps / r.action_repeat)  # longest first
+    queue = sorted(todo, key=lambda r: -r.steps / r.action_repeat)
     active: list[tuple[Run, subprocess.Popen[bytes], float, Any]] = []
-    while queue or active:
-        while queue and len(active) < jobs:
-            run = queue.pop(0)
-            run.run_dir.parent.mkdir(parents=True, exist_ok=True)
-            log = run.log.open("wb")
-            cmd = [sys.executable, "-m", "s2r_lightning.train", *run.args]
-            proc = subprocess.Popen(cmd, cwd=REPO, env=env, stdout=log, stderr=subprocess.STDOUT)
-            print(f"[start] {run.task} seed {run.seed}", flush=True)
-            active.append((run, proc, time.perf_counter(), log))
-        time.sleep(0.2)
-        for item in list(active):
-            run, proc, start, log = item
-            pid, status, usage = os.wait4(proc.pid, os.WNOHANG)  # reaps it: CPU time too
-            if pid == 0:
-                continue
-            proc.returncode = os.waitstatus_to_exitcode(status)
-            active.remove(item)
+    try:
+        while queue or active:
+            while queue and len(active) < jobs:
+                run = queue.pop(0)
+                run.run_dir.parent.mkdir(parents=True, exist_ok=True)
+                log = run.log.open("wb")
+                cmd = [sys.executable, "-m", "s2r_lightning.train", *run.args]
+                proc = subprocess.Popen(cmd, cwd=REPO, env=env, stdout=log,
+                                        stderr=subprocess.STDOUT)  # fmt: skip
+                print(f"[start] {run.task} seed {run.seed}", flush=True)
+                active.append((run, proc, time.perf_counter(), log))
+            time.sleep(0.2)
+            for item in list(active):
+                run, proc, start, log = item
+                pid, status, usage = os.wait4(proc.pid, os.WNOHANG)  # reaps it: CPU time too
+                if pid == 0:
+                    continue
+                proc.returncode = os.waitstatus_to_exitcode(status)
+                active.remove(item)
+                log.close()
+                run.returncode, run.wall_s = proc.returncode, time.perf_counter() - start
+                run.cpu_s = usage.ru_utime + usage.ru_stime
+                finish(run)
+    finally:  # interrupted: stop the runs this benchmark started (they would be rerun anyway)
+        for _, proc, _, log in active:
+            if proc.returncode is None:
+                proc.terminate()
+                proc.wait()
             log.close()
-            run.returncode, run.wall_s = proc.returncode, time.perf_counter() - start
-            run.cpu_s = usage.ru_utime + usage.ru_stime
-            run.sidecar.write_text(json.dumps({
-                "args": run.args, "returncode": run.returncode, "wall_s": run.wall_s,
-                "cpu_s": run.cpu_s,
-            }))  # fmt: skip
-            state = "done" if run.returncode == 0 else f"FAILED (exit {run.returncode})"
-            print(f"[{state}] {run.task} seed {run.seed}: {run.wall_s / 60:.2f} min "
-                  f"(CPU {run.cpu_s / 60:.2f} min)", flush=True)  # fmt: skip
-            if run.returncode != 0:
-                tail = run.log.read_text(errors="replace").strip().splitlines()[-15:]
-                print("\n".join("    " + line for line in tail), flush=True)
+
+
+def finish(run: Run) -> None:
+    """Record a finished subprocess: its sidecar file and one status line (with the log tail)."""
+    run.sidecar.write_text(json.dumps({
+        "args": run.args, "returncode": run.returncode, "wall_s": run.wall_s, "cpu_s": run.cpu_s,
+    }))  # fmt: skip
+    state = "done" if run.returncode == 0 else f"FAILED (exit {run.returncode})"
+    print(f"[{state}] {run.task} seed {run.seed}: {run.wall_s / 60:.2f} min "
+          f"(CPU {run.cpu_s / 60:.2f} min)", flush=True)  # fmt: skip
+    if run.returncode != 0:
+        tail = run.log.read_text(errors="replace").strip().splitlines()[-15:]
+        print("\n".join("    " + line for line in tail), flush=True)
 
 
 def collect(run: Run) -> None:
@@ -251,8 +263,8 @@ def summarise(task: str, runs: list[Run], steps: int) -> dict[str, Any]:
         out["ms_per_env_step"] = statistics.fmean(speeds)
     if finals:
         out["final_mean"], out["final_std"] = mean_std(list(finals.values()))
-    if published and finals:
-        out["passed"] = complete and out["final_mean"] >= published[0]
+    if published:  # a missing or failed seed fails the task
+        out["passed"] = bool(finals) and complete and out["final_mean"] >= published[0]
     return out
 
 
@@ -276,7 +288,7 @@ def plot(tasks: list[str], runs: list[Run], png: Path, title: str) -> None:
             se = np.array([np.std(y, ddof=1) / math.sqrt(len(y)) if len(y) > 1 else 0.0
                            for y in ys])  # fmt: skip
             ax.plot(xs, mean, color="C0", lw=2, marker="o", ms=3,
-                    label=f"ours, mean ± s.e. ({len(curves)} seeds)")  # fmt: skip
+                    label=f"ours, mean ± s.e. over {len(curves)} seed(s)")  # fmt: skip
             ax.fill_between(xs, mean - se, mean + se, color="C0", alpha=0.25, lw=0)
         if task in PUBLISHED_100K:
             score = PUBLISHED_100K[task][0]

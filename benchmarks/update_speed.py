@@ -56,11 +56,11 @@ import lightning as L
 import torch
 from hydra import compose, initialize_config_dir
 from omegaconf import DictConfig
+from s2r_lightning.callbacks import TargetEMA
 from torch import nn
 from torch.utils.data import DataLoader, IterableDataset
 
 from s2r_lightning import build
-from s2r_lightning.callbacks import TargetEMA
 from s2r_lightning.config import CONF_DIR, preprocess_argv
 from s2r_lightning.counters import Counters
 from s2r_lightning.data.replay import ReplayBatch
@@ -99,12 +99,13 @@ class Agent:
     batch: ReplayBatch
     direct: SACModule
     lightning: SACModule
-    ema: TargetEMA
+    ema: TargetEMA  # the direct module's; every Trainer gets its own (make_ema)
 
-    def new_ema(self) -> TargetEMA:
-        a = self.cfg.agent
-        return TargetEMA(critic_tau=float(a.critic_tau), encoder_tau=float(a.encoder_tau),
-                         every=int(a.target_update_freq))  # fmt: skip
+
+def make_ema(cfg: DictConfig) -> TargetEMA:
+    a = cfg.agent
+    return TargetEMA(critic_tau=float(a.critic_tau), encoder_tau=float(a.encoder_tau),
+                     every=int(a.target_update_freq))  # fmt: skip
 
 
 def make_batch(obs_shape: tuple[int, ...], frame_stack: int, seed: int) -> ReplayBatch:
@@ -142,10 +143,8 @@ def build_agent(name: str, cfg: DictConfig, seed: int) -> Agent:
         aux = build.aux_loss(cfg, feature_dim=int(cfg.agent.feature_dim), action_dim=ACTION_DIM)
         modules.append(SACModule(obs_shape=obs_shape, action_dim=ACTION_DIM, hp=build.hyper(cfg),
                                  aux=aux, counters=Counters(), log_every=int(cfg.logger.log_every)))  # fmt: skip
-    agent = Agent(name, cfg, obs_shape, make_batch(obs_shape, frame_stack, seed), *modules,
-                  ema=None)  # type: ignore[arg-type]  # fmt: skip
-    agent.ema = agent.new_ema()
-    return agent
+    batch = make_batch(obs_shape, frame_stack, seed)
+    return Agent(name, cfg, obs_shape, batch, modules[0], modules[1], make_ema(cfg))
 
 
 def compose_agents(names: list[str]) -> dict[str, DictConfig]:
@@ -259,12 +258,12 @@ class PassRecorder:
         return fn
 
 
-def record_passes(agent: Agent, enc_fwd_ms: float, enc_fb_ms: float) -> dict[str, Any]:
+def record_passes(agent: Agent) -> dict[str, Any]:
     """Run one pair of direct updates (untimed) with hooks on both trunks; summarise."""
     m = agent.direct
     if not m.pixels:
         direct_updates(agent, 2)
-        return {"per_2_updates": {}, "sequence": [], "encoder_model_ms": 0.0}
+        return {"per_2_updates": {}, "sequence": []}
     rec = PassRecorder()
     handles = [m.critic.encoder.convs.register_forward_hook(rec.hook("online")),
                m.critic_target.encoder.convs.register_forward_hook(rec.hook("target"))]  # fmt: skip
@@ -276,15 +275,16 @@ def record_passes(agent: Agent, enc_fwd_ms: float, enc_fb_ms: float) -> dict[str
     for h in handles:
         h.remove()
     counts = Counter(e for u in rec.updates for e in u[1:])
-    model_ms = 0.0
-    for event, k in counts.items():
+    return {"per_2_updates": dict(sorted(counts.items())), "sequence": rec.updates}
+
+
+def encoder_model_ms(per_2_updates: dict[str, int], fb_ms: float, fwd_ms: float) -> float:
+    """The recorded trunk passes priced at the bare encoder's times, per update."""
+    total = 0.0
+    for event, k in per_2_updates.items():
         b = int(event.split()[2])
-        model_ms += k * b / BATCH * (enc_fb_ms if event.endswith("+bwd") else enc_fwd_ms)
-    return {
-        "per_2_updates": dict(sorted(counts.items())),
-        "sequence": rec.updates,
-        "encoder_model_ms": model_ms / 2,
-    }
+        total += k * b / BATCH * (fb_ms if event.endswith("+bwd") else fwd_ms)
+    return total / 2
 
 
 # ----------------------------------------------------------------------------- Lightning
@@ -313,15 +313,17 @@ class _LoopTimer(L.Callback):
 
 
 def lightning_updates(agent: Agent, warm: int, n: int) -> list[float]:
-    """One Trainer.fit over warm + n (+1 spare) batches; the n timed loop periods (seconds)."""
+    """One Trainer.fit over warm + n batches; the n timed loop periods (seconds)."""
     timer = _LoopTimer()
     trainer = L.Trainer(
-        accelerator="cpu", devices=1, max_epochs=1, logger=False, callbacks=[agent.new_ema(), timer],
+        accelerator="cpu", devices=1, max_epochs=1, logger=False, callbacks=[make_ema(agent.cfg), timer],
         enable_checkpointing=False, enable_progress_bar=False, enable_model_summary=False,
         num_sanity_val_steps=0, limit_val_batches=0,
     )
-    loader = DataLoader(_SameBatch(agent.batch, warm + n + 1), batch_size=None, num_workers=0)
+    loader = DataLoader(_SameBatch(agent.batch, warm + n), batch_size=None, num_workers=0)
     trainer.fit(agent.lightning, train_dataloaders=loader)
+    # After the last batch the loop starts one more iteration (its hook fires, then
+    # training_step's next() ends the epoch), so every real update has a clean period.
     periods = [b - a for a, b in zip(timer.starts, timer.starts[1:], strict=False)]
     if len(periods) < warm + n:
         raise RuntimeError(f"Lightning ran {len(periods)} updates, expected {warm + n}")
@@ -334,6 +336,8 @@ def _ms(xs: list[float]) -> float:
 
 
 def run(names: list[str], plan: Plan, quick: bool, threads: int, seed: int) -> dict[str, Any]:
+    load_start = os.getloadavg()[0]
+    t_setup = time.perf_counter()
     cfgs = compose_agents(names)
     agents = {n: build_agent(n, cfgs[n], seed) for n in names}
     enc = EncoderBench(seed)
@@ -344,13 +348,14 @@ def run(names: list[str], plan: Plan, quick: bool, threads: int, seed: int) -> d
     light: dict[str, list[float]] = {n: [] for n in names}
     passes: dict[str, dict[str, Any]] = {}
     t_start = time.perf_counter()
+    setup_s = t_start - t_setup
     for r in range(plan.rounds):
         gemm_s += gemm_seconds(plan.gemm_reps)
         fb_s += _time_calls(enc.fwd_bwd, plan.encoder_reps)
         fwd_s += _time_calls(enc.fwd, plan.encoder_reps)
         for n, agent in agents.items():
             if r == 0:  # warm-up pair of the direct module, with the pass-counting hooks
-                passes[n] = record_passes(agent, _ms(fwd_s), _ms(fb_s))
+                passes[n] = record_passes(agent)
             direct[n] += _pairs(direct_updates(agent, 2 * plan.pairs[n]))
             light[n] += _pairs(lightning_updates(agent, warm=2, n=2 * plan.pairs[n]))
         print(f"round {r + 1}/{plan.rounds} done ({time.perf_counter() - t_start:.1f} s)",
@@ -360,13 +365,9 @@ def run(names: list[str], plan: Plan, quick: bool, threads: int, seed: int) -> d
     fb_ms, fwd_ms = _ms(fb_s), _ms(fwd_s)
     ms = {n: _ms(direct[n]) / 2 for n in names}
     lms = {n: _ms(light[n]) / 2 for n in names}
-    for n in names:  # price the passes at the final encoder medians
+    for n in names:
         p = passes[n]
-        if agents[n].direct.pixels:
-            p["encoder_model_ms"] = sum(
-                k * int(e.split()[2]) / BATCH * (fb_ms if e.endswith("+bwd") else fwd_ms)
-                for e, k in p["per_2_updates"].items()
-            ) / 2
+        p["encoder_model_ms"] = encoder_model_ms(p["per_2_updates"], fb_ms, fwd_ms)
         p["encoder_share"] = p["encoder_model_ms"] / ms[n]
     lo = {n: lms[n] / ms[n] for n in names}
     result: dict[str, Any] = {
@@ -410,7 +411,10 @@ def run(names: list[str], plan: Plan, quick: bool, threads: int, seed: int) -> d
         "cpu_count": os.cpu_count(),
         "torch": torch.__version__,
         "lightning": L.__version__,
-        "wall_s": time.perf_counter() - t_start,
+        "setup_s": setup_s,
+        "timed_s": time.perf_counter() - t_start,
+        # 1-min load average before / after: above ~1 other processes share the 2 cores
+        "load_avg_1min": [round(load_start, 2), round(os.getloadavg()[0], 2)],
         "quick": quick,
     })  # fmt: skip
     return result

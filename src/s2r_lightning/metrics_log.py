@@ -38,14 +38,18 @@ class MetricAccumulator:
             prev = torch.full((), -1, dtype=torch.long, device=loss.device)
         self._first_bad[name] = torch.where(bad & (prev < 0), env_step, prev)
 
-    def flush(self) -> dict[str, float] | None:
-        """Return the means since the last flush (one host transfer), or None if empty."""
+    def check(self) -> None:
+        """Raise NonFiniteLossError naming the first loss that went non-finite (one host sync)."""
         if self._first_bad:
             names = list(self._first_bad)
             steps = torch.stack([self._first_bad[n] for n in names]).tolist()
             for name, step in zip(names, steps, strict=True):
                 if step >= 0:
                     raise NonFiniteLossError(f"non-finite {name} at env step {step}; run stopped")
+
+    def flush(self) -> dict[str, float] | None:
+        """Return the means since the last flush (one host transfer), or None if empty."""
+        self.check()
         if not self._sums:
             return None
         keys = list(self._sums)
@@ -53,3 +57,13 @@ class MetricAccumulator:
         self._sums.clear()
         self._counts.clear()
         return dict(zip(keys, values, strict=True))
+
+    # A checkpoint carries the partial sums, so a resumed run writes the same rows as one that
+    # never stopped (no extra row at the checkpoint step).
+    def state_dict(self) -> dict[str, object]:
+        return {"sums": dict(self._sums), "counts": dict(self._counts), "first_bad": dict(self._first_bad)}
+
+    def load_state_dict(self, state: dict[str, object], device: torch.device) -> None:
+        self._sums = {k: v.to(device) for k, v in state["sums"].items()}  # type: ignore[union-attr]
+        self._counts = dict(state["counts"])  # type: ignore[arg-type]
+        self._first_bad = {k: v.to(device) for k, v in state["first_bad"].items()}  # type: ignore[union-attr]

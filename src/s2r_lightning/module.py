@@ -267,13 +267,14 @@ class SACModule(L.LightningModule):
             logger.log_metrics(row, step=env_step)
 
     def check_finite(self) -> None:
-        """Raise NonFiniteLossError if any loss was non-finite since the last check."""
-        self.flush_metrics()
+        """Raise NonFiniteLossError if any loss was ever non-finite (one host sync)."""
+        self.metrics.check()
 
     # ----------------------------------------------------------------------------- checkpoint
     def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:
         checkpoint["counters"] = self.counters.state_dict()
         checkpoint["run_config"] = self.run_config
+        checkpoint["metric_sums"] = self.metrics.state_dict()
 
     @torch.no_grad()
     def assert_ranks_in_sync(self) -> None:
@@ -287,6 +288,8 @@ class SACModule(L.LightningModule):
     def on_load_checkpoint(self, checkpoint: dict[str, Any]) -> None:
         if "counters" in checkpoint:
             self.counters.load_state_dict(checkpoint["counters"])
+        if "metric_sums" in checkpoint:
+            self.metrics.load_state_dict(checkpoint["metric_sums"], self.device)
 
 
 __all__ = ["SACHyper", "SACModule", "NonFiniteLossError", "frozen"]

@@ -70,12 +70,15 @@ def _resume_state(cfg: DictConfig, ckpt_path: Path) -> int:
     saved = ckpt.get("run_config")
     if saved is None or "counters" not in ckpt:
         raise ConfigError(f"resume={str(ckpt_path)!r} is not an s2r-lightning checkpoint; allowed: a checkpoint of this project")
+    now = _flatten(OmegaConf.to_container(cfg, resolve=True))
+    then = _flatten(saved)
     diffs = []
     for key in RESUME_KEYS:
-        a, b = _flatten(OmegaConf.select(OmegaConf.create(saved), key)), _flatten(OmegaConf.select(cfg, key))
+        a = {k: v for k, v in then.items() if k == key or k.startswith(key + ".")}
+        b = {k: v for k, v in now.items() if k == key or k.startswith(key + ".")}
         for sub in sorted(set(a) | set(b)):
             if a.get(sub) != b.get(sub):
-                diffs.append(f"{key}{'.' + sub if sub else ''}: {a.get(sub)!r} -> {b.get(sub)!r}")
+                diffs.append(f"{sub}: {a.get(sub)!r} -> {b.get(sub)!r}")
     if diffs and not cfg.allow_config_change:
         shown = "; ".join(diffs[:6]) + ("; ..." if len(diffs) > 6 else "")
         raise ConfigError(f"resume: the checkpoint was made with another config ({shown}); allowed: the same config, or allow_config_change=true")

@@ -1,0 +1,91 @@
+"""Exact resume: a run killed after a checkpoint and resumed equals the uninterrupted run."""
+
+from __future__ import annotations
+
+import csv
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+from cfg import TINY
+
+ARGS = [*TINY, "agent=s2r", "steps=240", "checkpoint.every=80", "eval.every=80", "trainer.deterministic=true"]
+
+
+def cli(run_dir: Path, *extra: str) -> list[str]:
+    return [sys.executable, "-m", "s2r_lightning.train", *ARGS, f"run_dir={run_dir}", *extra]
+
+
+def rows(run_dir: Path) -> list[dict[str, str]]:
+    with open(run_dir / "metrics.csv", newline="") as f:
+        # perf/ columns are wall-clock rates: everything else must match bit for bit
+        return [{k: v for k, v in r.items() if not k.startswith("perf/")} for r in csv.DictReader(f)]
+
+
+def final_state(run_dir: Path) -> dict:
+    return torch.load(run_dir / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=False)
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    run_a = tmp_path_factory.mktemp("a") / "run"
+    subprocess.run(cli(run_a), check=True, capture_output=True, timeout=300)
+    return run_a
+
+
+def _interrupt_and_resume(run_b: Path, sig: int, cwd: Path) -> subprocess.CompletedProcess:
+    proc = subprocess.Popen(cli(run_b), cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    target = run_b / "checkpoints" / "step_000000080.ckpt"
+    deadline = time.time() + 240
+    while not target.exists() and proc.poll() is None and time.time() < deadline:
+        time.sleep(0.05)
+    assert target.exists(), "no periodic checkpoint was written"
+    proc.send_signal(sig)
+    out, err = proc.communicate(timeout=120)
+    if sig == signal.SIGKILL:
+        assert proc.returncode == -signal.SIGKILL
+    else:
+        assert proc.returncode == 0, err.decode()[-2000:]  # a clean stop after checkpointing
+        assert b"stopped by SIGTERM" in out
+    return subprocess.run(cli(run_b, "resume=last"), cwd=cwd, capture_output=True, text=True, timeout=300)
+
+
+@pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM], ids=["sigkill", "sigterm"])
+def test_killed_run_resumes_bit_exact(reference: Path, tmp_path: Path, sig: int) -> None:
+    run_b = tmp_path / "run"
+    done = _interrupt_and_resume(run_b, sig, tmp_path)
+    assert done.returncode == 0, done.stderr[-3000:]
+    a, b = rows(reference), rows(run_b)
+    assert len(a) == len(b)
+    assert a == b  # same losses, episode returns and eval returns, row for row
+    sa, sb = final_state(reference), final_state(run_b)
+    assert sa["counters"] == sb["counters"]
+    for key, value in sa["state_dict"].items():
+        assert torch.equal(value, sb["state_dict"][key]), key
+
+
+def test_resume_refuses_another_config(reference: Path, tmp_path: Path) -> None:
+    proc = subprocess.run(
+        [sys.executable, "-m", "s2r_lightning.train", *ARGS, f"run_dir={reference}", "resume=last", "agent=rad"],
+        cwd=tmp_path, capture_output=True, text=True, timeout=300,
+    )
+    assert proc.returncode == 2
+    assert "agent.name: 's2r' -> 'rad'" in proc.stderr and "allow_config_change" in proc.stderr
+
+
+def test_same_command_twice_is_deterministic(reference: Path, tmp_path: Path) -> None:
+    again = tmp_path / "run"
+    subprocess.run(cli(again), check=True, capture_output=True, timeout=300, env={**os.environ})
+    assert rows(again) == rows(reference)
+
+
+def test_checkpoint_files_and_keep_last(reference: Path) -> None:
+    ckpts = sorted(p.name for p in (reference / "checkpoints").iterdir())
+    # every=80 over 240 env steps: 80, 160, 240, keep_last=3; last.ckpt is the newest, no temp files
+    assert ckpts == ["last.ckpt", "step_000000080.ckpt", "step_000000160.ckpt", "step_000000240.ckpt"]
+    assert os.path.samefile(reference / "checkpoints" / "last.ckpt", reference / "checkpoints" / "step_000000240.ckpt")
