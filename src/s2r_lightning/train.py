@@ -79,6 +79,7 @@ def _resume_state(cfg: DictConfig, ckpt_path: Path) -> int:
         for sub in sorted(set(a) | set(b)):
             if a.get(sub) != b.get(sub):
                 diffs.append(f"{sub}: {a.get(sub)!r} -> {b.get(sub)!r}")
+    diffs.sort(key=lambda d: (not d.split(":")[0].endswith(".name"), d))  # task/agent/setting first
     if diffs and not cfg.allow_config_change:
         shown = "; ".join(diffs[:6]) + ("; ..." if len(diffs) > 6 else "")
         raise ConfigError(f"resume: the checkpoint was made with another config ({shown}); allowed: the same config, or allow_config_change=true")
