@@ -21,9 +21,16 @@ Settings, and why:
     one checkpoint at the end (checkpoint.every=steps).
   - `--quick`: the pipeline check (under a minute): 4k env steps, 1 seed, init 100 policy steps,
     evaluations at 2k and 4k. Same network and batch sizes per update; scores mean nothing.
+    It writes to runs/bench_state_quick (and its curves.png there, not to docs/), always rerunning,
+    and projects the full benchmark's wall time from its measured speed.
+
+Figures: the final score of a seed is its evaluation at the budget (100k env steps); a task's
+final is the mean and sample std (ddof 1) over seeds; it passes when the mean is at least the
+published score. The PNG shows the mean and standard error over seeds (seeds faint), x = env
+steps, one panel per task, the published 100k score dashed.
 
 Run directories are `<out>/<task>/seed_<seed>`, each with a sidecar `seed_<seed>.bench.json`
-(its CLI arguments, exit status, wall time) and log `seed_<seed>.log`. A finished run whose
+(its CLI arguments, exit status, wall and CPU time) and log `seed_<seed>.log`. A finished run whose
 arguments match is reused (not rerun); an unfinished one is deleted and rerun; a finished one
 with other arguments stops the benchmark unless `--overwrite` is given.
 

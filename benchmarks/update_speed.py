@@ -82,10 +82,18 @@ class Plan:
     pairs: dict[str, int]
 
 
-FULL = Plan(rounds=5, gemm_reps=2, encoder_reps=3,
-            pairs={"state_sac": 20, "pixel_sac": 2, "rad": 2, "s2r": 2})  # fmt: skip
-QUICK = Plan(rounds=1, gemm_reps=2, encoder_reps=3,
-             pairs={"state_sac": 10, "pixel_sac": 1, "rad": 2, "s2r": 1})  # fmt: skip
+FULL = Plan(
+    rounds=5,
+    gemm_reps=2,
+    encoder_reps=3,
+    pairs={"state_sac": 20, "pixel_sac": 2, "rad": 2, "s2r": 2},
+)
+QUICK = Plan(
+    rounds=1,
+    gemm_reps=2,
+    encoder_reps=3,
+    pairs={"state_sac": 10, "pixel_sac": 1, "rad": 2, "s2r": 1},
+)
 
 
 # ----------------------------------------------------------------------------- agents
@@ -104,8 +112,11 @@ class Agent:
 
 def make_ema(cfg: DictConfig) -> TargetEMA:
     a = cfg.agent
-    return TargetEMA(critic_tau=float(a.critic_tau), encoder_tau=float(a.encoder_tau),
-                     every=int(a.target_update_freq))  # fmt: skip
+    return TargetEMA(
+        critic_tau=float(a.critic_tau),
+        encoder_tau=float(a.encoder_tau),
+        every=int(a.target_update_freq),
+    )
 
 
 def make_batch(obs_shape: tuple[int, ...], frame_stack: int, seed: int) -> ReplayBatch:
@@ -114,8 +125,9 @@ def make_batch(obs_shape: tuple[int, ...], frame_stack: int, seed: int) -> Repla
     g = torch.Generator().manual_seed(seed)
     if len(obs_shape) == 3:
         c, h, w = obs_shape[0] // frame_stack, obs_shape[1], obs_shape[2]
-        frames = torch.randint(0, 256, (BATCH, frame_stack + 1, c, h, w), dtype=torch.uint8,
-                               generator=g)  # fmt: skip
+        frames = torch.randint(
+            0, 256, (BATCH, frame_stack + 1, c, h, w), dtype=torch.uint8, generator=g
+        )
     else:
         frame_stack = 1
         frames = torch.randn(BATCH, 2, obs_shape[0], generator=g)
@@ -141,16 +153,26 @@ def build_agent(name: str, cfg: DictConfig, seed: int) -> Agent:
     for _ in range(2):  # identical weights: the direct and the Lightning module
         torch.manual_seed(seed)
         aux = build.aux_loss(cfg, feature_dim=int(cfg.agent.feature_dim), action_dim=ACTION_DIM)
-        modules.append(SACModule(obs_shape=obs_shape, action_dim=ACTION_DIM, hp=build.hyper(cfg),
-                                 aux=aux, counters=Counters(), log_every=int(cfg.logger.log_every)))  # fmt: skip
+        modules.append(
+            SACModule(
+                obs_shape=obs_shape,
+                action_dim=ACTION_DIM,
+                hp=build.hyper(cfg),
+                aux=aux,
+                counters=Counters(),
+                log_every=int(cfg.logger.log_every),
+            )
+        )
     batch = make_batch(obs_shape, frame_stack, seed)
     return Agent(name, cfg, obs_shape, batch, modules[0], modules[1], make_ema(cfg))
 
 
 def compose_agents(names: list[str]) -> dict[str, DictConfig]:
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base=None):
-        return {n: compose(config_name="train", overrides=preprocess_argv([f"agent={n}"]))
-                for n in names}  # fmt: skip
+        return {
+            n: compose(config_name="train", overrides=preprocess_argv([f"agent={n}"]))
+            for n in names
+        }
 
 
 # ----------------------------------------------------------------------------- timing helpers
@@ -187,8 +209,11 @@ def encoder_flops(encoder: nn.Module, obs_shape: tuple[int, ...], batch: int) ->
         elif isinstance(mod, nn.Linear):
             fwd.append(2.0 * mod.in_features * mod.out_features)
 
-    handles = [m.register_forward_hook(hook) for m in encoder.modules()
-               if isinstance(m, nn.Conv2d | nn.Linear)]  # fmt: skip
+    handles = [
+        m.register_forward_hook(hook)
+        for m in encoder.modules()
+        if isinstance(m, nn.Conv2d | nn.Linear)
+    ]
     with torch.no_grad():
         encoder(torch.zeros(1, *obs_shape, dtype=torch.uint8))
     for h in handles:
@@ -265,8 +290,10 @@ def record_passes(agent: Agent) -> dict[str, Any]:
         direct_updates(agent, 2)
         return {"per_2_updates": {}, "sequence": []}
     rec = PassRecorder()
-    handles = [m.critic.encoder.convs.register_forward_hook(rec.hook("online")),
-               m.critic_target.encoder.convs.register_forward_hook(rec.hook("target"))]  # fmt: skip
+    handles = [
+        m.critic.encoder.convs.register_forward_hook(rec.hook("online")),
+        m.critic_target.encoder.convs.register_forward_hook(rec.hook("target")),
+    ]
     for _ in range(2):
         rec.updates.append([])
         actor_step = m.counters.updates % m.hp.actor_update_freq == 0
@@ -304,8 +331,9 @@ class _LoopTimer(L.Callback):
     def __init__(self) -> None:
         self.starts: list[float] = []
 
-    def on_train_batch_start(self, trainer: L.Trainer, pl_module: Any, batch: Any,
-                             batch_idx: int) -> None:  # fmt: skip
+    def on_train_batch_start(
+        self, trainer: L.Trainer, pl_module: Any, batch: Any, batch_idx: int
+    ) -> None:
         self.starts.append(time.perf_counter())
 
     def on_train_end(self, trainer: L.Trainer, pl_module: Any) -> None:
@@ -316,9 +344,16 @@ def lightning_updates(agent: Agent, warm: int, n: int) -> list[float]:
     """One Trainer.fit over warm + n batches; the n timed loop periods (seconds)."""
     timer = _LoopTimer()
     trainer = L.Trainer(
-        accelerator="cpu", devices=1, max_epochs=1, logger=False, callbacks=[make_ema(agent.cfg), timer],
-        enable_checkpointing=False, enable_progress_bar=False, enable_model_summary=False,
-        num_sanity_val_steps=0, limit_val_batches=0,
+        accelerator="cpu",
+        devices=1,
+        max_epochs=1,
+        logger=False,
+        callbacks=[make_ema(agent.cfg), timer],
+        enable_checkpointing=False,
+        enable_progress_bar=False,
+        enable_model_summary=False,
+        num_sanity_val_steps=0,
+        limit_val_batches=0,
     )
     loader = DataLoader(_SameBatch(agent.batch, warm + n), batch_size=None, num_workers=0)
     trainer.fit(agent.lightning, train_dataloaders=loader)
@@ -358,8 +393,9 @@ def run(names: list[str], plan: Plan, quick: bool, threads: int, seed: int) -> d
                 passes[n] = record_passes(agent)
             direct[n] += _pairs(direct_updates(agent, 2 * plan.pairs[n]))
             light[n] += _pairs(lightning_updates(agent, warm=2, n=2 * plan.pairs[n]))
-        print(f"round {r + 1}/{plan.rounds} done ({time.perf_counter() - t_start:.1f} s)",
-              flush=True)  # fmt: skip
+        print(
+            f"round {r + 1}/{plan.rounds} done ({time.perf_counter() - t_start:.1f} s)", flush=True
+        )
 
     gemm_gflops = 2.0 * GEMM_N**3 / statistics.median(gemm_s) / 1e9
     fb_ms, fwd_ms = _ms(fb_s), _ms(fwd_s)
@@ -391,43 +427,58 @@ def run(names: list[str], plan: Plan, quick: bool, threads: int, seed: int) -> d
         diff.subtract(passes["rad"]["per_2_updates"])
         extra = {k: v for k, v in sorted(diff.items()) if v}
         result["s2r_minus_rad_passes_per_2_updates"] = extra
-        result["s2r_passes_as_expected"] = extra == {"online grad 256 +bwd": 2, "target no_grad 128": 2}
+        result["s2r_passes_as_expected"] = extra == {
+            "online grad 256 +bwd": 2,
+            "target no_grad 128": 2,
+        }
     goals: dict[str, bool | None] = {
-        "rad_over_encoder<=2.2": None if result["rad_over_encoder"] is None
+        "rad_over_encoder<=2.2": None
+        if result["rad_over_encoder"] is None
         else result["rad_over_encoder"] <= GOALS["rad_over_encoder"],
-        "s2r_over_rad<=2.5": None if result["s2r_over_rad"] is None
+        "s2r_over_rad<=2.5": None
+        if result["s2r_over_rad"] is None
         else result["s2r_over_rad"] <= GOALS["s2r_over_rad"],
-    }  # fmt: skip
+    }
     for n, v in lo.items():
         goals[f"lightning_{n}_within_3%"] = abs(v - 1.0) < GOALS["lightning_overhead"]
-    result.update({
-        "goals": goals,
-        "samples": {"rounds": plan.rounds, "pairs_per_round": {n: plan.pairs[n] for n in names},
-                    "encoder_reps": plan.rounds * plan.encoder_reps,
-                    "gemm_reps": plan.rounds * plan.gemm_reps},
-        "batch": BATCH,
-        "torch_threads": torch.get_num_threads(),
-        "threads_requested": threads,
-        "cpu_count": os.cpu_count(),
-        "torch": torch.__version__,
-        "lightning": L.__version__,
-        "setup_s": setup_s,
-        "timed_s": time.perf_counter() - t_start,
-        # 1-min load average before / after: above ~1 other processes share the 2 cores
-        "load_avg_1min": [round(load_start, 2), round(os.getloadavg()[0], 2)],
-        "quick": quick,
-    })  # fmt: skip
+    result.update(
+        {
+            "goals": goals,
+            "samples": {
+                "rounds": plan.rounds,
+                "pairs_per_round": {n: plan.pairs[n] for n in names},
+                "encoder_reps": plan.rounds * plan.encoder_reps,
+                "gemm_reps": plan.rounds * plan.gemm_reps,
+            },
+            "batch": BATCH,
+            "torch_threads": torch.get_num_threads(),
+            "threads_requested": threads,
+            "cpu_count": os.cpu_count(),
+            "torch": torch.__version__,
+            "lightning": L.__version__,
+            "setup_s": setup_s,
+            "timed_s": time.perf_counter() - t_start,
+            # 1-min load average before / after: above ~1 other processes share the 2 cores
+            "load_avg_1min": [round(load_start, 2), round(os.getloadavg()[0], 2)],
+            "quick": quick,
+        }
+    )
     return result
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="one round, fewer pairs (< 1 min)")
-    parser.add_argument("--agents", default=",".join(AGENTS),
-                        help=f"comma-separated subset of {','.join(AGENTS)}")  # fmt: skip
+    parser.add_argument(
+        "--agents", default=",".join(AGENTS), help=f"comma-separated subset of {','.join(AGENTS)}"
+    )
     parser.add_argument("--rounds", type=int, default=None, help="override the plan's rounds")
-    parser.add_argument("--threads", type=int, default=2,
-                        help="torch.set_num_threads (0: leave the machine default)")  # fmt: skip
+    parser.add_argument(
+        "--threads",
+        type=int,
+        default=2,
+        help="torch.set_num_threads (0: leave the machine default)",
+    )
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
     names = [a for a in AGENTS if a in {s.strip() for s in args.agents.split(",")}]

@@ -32,10 +32,19 @@ from s2r_lightning.data.datamodule import EnvDataModule, StreamConfig
 from s2r_lightning.module import SACModule
 
 
+def _process_rank() -> int:
+    """This process's global rank from the launcher's environment (0 when not distributed)."""
+    from lightning.fabric.utilities.rank_zero import rank_zero_only
+
+    return int(getattr(rank_zero_only, "rank", 0) or 0)
+
+
 def _check_run_dir(cfg: DictConfig) -> Path | None:
     """Refuse to start over an existing run; return the checkpoint to resume from, if any."""
     run_dir = Path(cfg.run_dir)
     ckpt_dir = run_dir / "checkpoints"
+    if cfg.resume is None and _process_rank() > 0:
+        return None  # a DDP worker re-launched by rank 0, which has checked and created run_dir
     if cfg.resume is None:
         if (run_dir / "config.yaml").exists() or any(ckpt_dir.glob("*.ckpt")):
             raise ConfigError(
@@ -180,7 +189,7 @@ def train(cfg: DictConfig) -> dict[str, Any]:
 
     # Only now, with everything built and checked, does the run touch the disk.
     run_dir.mkdir(parents=True, exist_ok=True)
-    if ckpt_path is None:
+    if ckpt_path is None and _process_rank() == 0:
         (run_dir / "config.yaml").write_text(build.resolved_yaml(cfg))
     with warnings.catch_warnings():
         # An env-interaction stream lives in the main process by design (num_workers=0).

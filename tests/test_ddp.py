@@ -1,0 +1,60 @@
+"""DDP on the CPU with 2 processes (gloo): per-rank envs and buffers, ranks in sync, exact resume."""
+
+from __future__ import annotations
+
+import csv
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import torch
+from cfg import TINY
+
+ARGS = [*TINY, "agent=s2r", "steps=320", "eval.every=160", "checkpoint.every=160",
+        "trainer.devices=2", "trainer.strategy=ddp", "trainer.accelerator=cpu"]
+
+
+def cli(run_dir: Path, *extra: str) -> list[str]:
+    return [sys.executable, "-m", "s2r_lightning.train", *ARGS, f"run_dir={run_dir}", *extra]
+
+
+def rows(run_dir: Path) -> list[dict[str, str]]:
+    with open(run_dir / "metrics.csv", newline="") as f:
+        return [{k: v for k, v in r.items() if not k.startswith("perf/")} for r in csv.DictReader(f)]
+
+
+def test_ddp_two_ranks_train_in_sync_and_resume_exactly(tmp_path: Path) -> None:
+    run_a = tmp_path / "a"
+    # Every checkpoint all-gathers a parameter checksum and fails the run if ranks differ.
+    done = subprocess.run(cli(run_a), cwd=tmp_path, capture_output=True, text=True, timeout=400)
+    assert done.returncode == 0, done.stderr[-3000:]
+    ckpt = torch.load(run_a / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=False)
+    side = torch.load(run_a / "checkpoints" / "last.ckpt.rank1", map_location="cpu", weights_only=False)
+    # counters are totals over ranks: 320 env steps = 2 ranks x 160
+    assert ckpt["counters"]["world_size"] == 2 and ckpt["counters"]["env_steps"] == 160
+    # each rank owns its env seed and buffer: different collected data
+    f0, f1 = ckpt["EnvDataModule"]["buffer"]["storage"]["frames"], side["buffer"]["storage"]["frames"]
+    assert f0.shape == f1.shape and not torch.equal(f0, f1)
+    evals = [float(r["env_step"]) for r in rows(run_a) if r["eval/episode_return"] != ""]
+    assert evals == [160.0, 320.0]
+
+    run_b = tmp_path / "b"
+    proc = subprocess.Popen(cli(run_b), cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            start_new_session=True)
+    target = run_b / "checkpoints" / "step_000000160.ckpt"
+    deadline = time.time() + 300
+    while not target.exists() and proc.poll() is None and time.time() < deadline:
+        time.sleep(0.05)
+    assert target.exists()
+    time.sleep(0.5)
+    os.killpg(proc.pid, signal.SIGKILL)  # both ranks die at once
+    proc.wait(timeout=60)
+    resumed = subprocess.run(cli(run_b, "resume=last"), cwd=tmp_path, capture_output=True, text=True, timeout=400)
+    assert resumed.returncode == 0, resumed.stderr[-3000:]
+    assert rows(run_a) == rows(run_b)
+    sb = torch.load(run_b / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=False)
+    for key, value in ckpt["state_dict"].items():
+        assert torch.equal(value, sb["state_dict"][key]), key
