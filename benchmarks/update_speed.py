@@ -305,6 +305,12 @@ def record_passes(agent: Agent) -> dict[str, Any]:
     return {"per_2_updates": dict(sorted(counts.items())), "sequence": rec.updates}
 
 
+def expected_s2r_extra(batch: int, n_views: int) -> dict[str, int]:
+    """What S2R adds to RAD per 2 updates: all views in one online fwd+bwd, and a target pass
+    over views 1..N-1 of next_obs (view 0's target features are the critic target's)."""
+    return {f"online grad {n_views * batch} +bwd": 2, f"target no_grad {(n_views - 1) * batch}": 2}
+
+
 def encoder_model_ms(per_2_updates: dict[str, int], fb_ms: float, fwd_ms: float) -> float:
     """The recorded trunk passes priced at the bare encoder's times, per update."""
     total = 0.0
@@ -427,10 +433,9 @@ def run(names: list[str], plan: Plan, quick: bool, threads: int, seed: int) -> d
         diff.subtract(passes["rad"]["per_2_updates"])
         extra = {k: v for k, v in sorted(diff.items()) if v}
         result["s2r_minus_rad_passes_per_2_updates"] = extra
-        result["s2r_passes_as_expected"] = extra == {
-            "online grad 256 +bwd": 2,
-            "target no_grad 128": 2,
-        }
+        result["s2r_passes_as_expected"] = extra == expected_s2r_extra(
+            BATCH, agents["s2r"].direct.n_views
+        )
     goals: dict[str, bool | None] = {
         "rad_over_encoder<=2.2": None
         if result["rad_over_encoder"] is None

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import copy
-import math
 
 import pytest
 import torch
@@ -11,7 +10,6 @@ from torch.distributions import Normal, kl_divergence
 
 from s2r_lightning.losses.base import AuxBatch
 from s2r_lightning.losses.s2r import (
-    ExponentialBetaSchedule,
     MCEBLoss,
     gaussian_kl_std_normal,
     gaussian_log_prob,
@@ -259,14 +257,11 @@ def test_metrics_are_detached_scalars() -> None:
     assert MCEBLoss.updates_encoder and make_loss(3).n_views == 3
 
 
-def test_std_floor_and_beta_schedule() -> None:
+def test_std_floor() -> None:
     head = GaussianMLP(4, 2, hidden_dim=8, depth=1, min_std=1e-4)
     torch.nn.init.constant_(head.net[-1].bias, -1e4)  # softplus underflows to exactly 0
     _, std = head(torch.zeros(3, 4))
     assert torch.all(std >= 1e-4) and torch.isfinite(std.log()).all()
-    s = ExponentialBetaSchedule(start=1e-4, end=1e-2)
-    assert s.value(-1.0) == pytest.approx(1e-4) and s.value(2.0) == pytest.approx(1e-2)
-    assert s.value(0.5) == pytest.approx(math.sqrt(1e-4 * 1e-2))
 
 
 @pytest.mark.parametrize(

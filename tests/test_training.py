@@ -74,3 +74,36 @@ def test_cli_smoke_each_agent(tmp_path: Path, agent: str) -> None:
     assert [float(r["env_step"]) for r in rows if r["eval/episode_return"] != ""] == [80.0, 160.0]
     if agent == "s2r":
         assert any(r.get("train/s2r/loss", "") != "" for r in rows)
+
+
+@pytest.mark.parametrize("setting", ["image", "video"])
+def test_cli_smoke_s2r_distractor_settings(tmp_path: Path, setting: str) -> None:
+    run_dir = tmp_path / "run"
+    proc = subprocess.run(
+        [sys.executable, "-m", "s2r_lightning.train", "agent=s2r", f"setting={setting}", f"run_dir={run_dir}", *TINY],
+        cwd=tmp_path, capture_output=True, text=True, timeout=300,
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert (run_dir / "videos" / "eval_000000160.mp4").is_file()
+
+
+def test_non_finite_loss_stops_the_run_and_keeps_the_last_checkpoint(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import s2r_lightning.module as module_mod
+    from s2r_lightning.metrics_log import NonFiniteLossError
+
+    calls = {"n": 0}
+    real = module_mod.critic_loss
+
+    def poisoned(q1, q2, target):
+        calls["n"] += 1
+        loss, metrics = real(q1, q2, target)
+        return (loss * float("nan"), metrics) if calls["n"] > 25 else (loss, metrics)
+
+    monkeypatch.setattr(module_mod, "critic_loss", poisoned)
+    run_dir = tmp_path / "run"
+    cfg = compose_cfg([*TINY, "agent=rad", f"run_dir={run_dir}", "steps=400", "logger.log_every=1000"])
+    with pytest.raises(NonFiniteLossError, match=r"non-finite critic_loss at env step \d+"):
+        train(cfg)
+    last = torch.load(run_dir / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=False)
+    assert last["counters"]["env_steps"] == 80  # the checkpoint before the NaN, untouched
+    assert all(torch.isfinite(v).all() for v in last["state_dict"].values() if v.is_floating_point())

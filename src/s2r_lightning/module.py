@@ -153,7 +153,11 @@ class SACModule(L.LightningModule):
 
     def act_numpy(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
         """Collector / evaluation entry point: the one host sync is the returned action."""
-        return self.act(obs, deterministic=deterministic).cpu().numpy()
+        action = self.act(obs, deterministic=deterministic).cpu().numpy()
+        if not np.isfinite(action).all():  # free to check here: the action is on the host anyway
+            self.check_finite()  # names the loss that went non-finite first, and its env step
+            raise NonFiniteLossError(f"non-finite action at env step {self.counters.total_env_steps}")
+        return action
 
     # ----------------------------------------------------------------------------- learning
     def training_step(self, dataloader_iter: Iterator[Any]) -> dict[str, torch.Tensor]:

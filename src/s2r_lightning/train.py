@@ -29,6 +29,7 @@ from s2r_lightning.callbacks import (
 from s2r_lightning.config import CONF_DIR, ConfigError, preprocess_argv, validate
 from s2r_lightning.counters import Counters
 from s2r_lightning.data.datamodule import EnvDataModule, StreamConfig
+from s2r_lightning.metrics_log import NonFiniteLossError
 from s2r_lightning.module import SACModule
 
 
@@ -111,10 +112,13 @@ def _loggers(cfg: DictConfig, resume_step: int | None) -> list[Any]:
     return loggers
 
 
-def _strategy(name: str) -> Any:
+def _strategy(t: DictConfig) -> Any:
     """`ddp` runs several backward passes per step (critic, actor, alpha, aux), each reaching only
-    part of the parameters: DDP must look for unused parameters at every backward."""
-    if name == "ddp":
+    part of the parameters: DDP must look for unused parameters at every backward. `auto` with
+    several devices or nodes means the same DDP."""
+    name = str(t.strategy)
+    several = t.devices == "auto" or int(t.devices) > 1 or int(t.num_nodes) > 1
+    if name == "ddp" or (name == "auto" and several):
         from lightning.pytorch.strategies import DDPStrategy
 
         return DDPStrategy(find_unused_parameters=True)
@@ -126,7 +130,7 @@ def _trainer(cfg: DictConfig, callbacks: list[L.Callback], resume_step: int | No
     try:
         return L.Trainer(
             max_epochs=1, accelerator=t.accelerator, devices=t.devices, num_nodes=t.num_nodes,
-            strategy=_strategy(str(t.strategy)), precision=t.precision, deterministic=t.deterministic,
+            strategy=_strategy(t), precision=t.precision, deterministic=t.deterministic,
             logger=_loggers(cfg, resume_step) or False, callbacks=callbacks, enable_checkpointing=False,
             enable_progress_bar=False, enable_model_summary=False, num_sanity_val_steps=0,
             limit_val_batches=0, log_every_n_steps=1, default_root_dir=cfg.run_dir,
@@ -212,6 +216,10 @@ def _hydra_entry() -> None:
         except ConfigError as err:  # inside Hydra's job: report as one line, exit 2
             print(f"error: {err}", file=sys.stderr)
             raise SystemExit(2) from None
+        except NonFiniteLossError as err:  # the last good checkpoint is left as it was
+            print(f"error: {err}; the last good checkpoint is {Path(cfg.run_dir) / 'checkpoints' / 'last.ckpt'}",
+                  file=sys.stderr)
+            raise SystemExit(1) from None
 
     _main()
 

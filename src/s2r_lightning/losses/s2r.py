@@ -35,26 +35,11 @@ PREDICTS = ("both", "latent", "reward")
 MAX_VIEWS = 4
 
 
-@dataclass(frozen=True)
-class ExponentialBetaSchedule:
-    """Default beta_j schedule for the BetaSchedule callback: start * (end / start) ** progress.
-
-    The paper publishes no values. `end` = 0.01 is PI-SAC's ceb_beta, the tested value for a CEB
-    bottleneck on these encoders and tasks. `start` is two decades lower: early on rho_bar is
-    random, z'_j carry little task information, and a strong bottleneck would compress away
-    what the predictors cannot explain yet (posterior collapse). Exponential because beta acts
-    on a log scale. `progress` in [0, 1] is the callback's choice (e.g. env steps / ramp).
-    """
-
-    start: float = 1e-4
-    end: float = 1e-2
-
-    def value(self, progress: float) -> float:
-        p = min(max(progress, 0.0), 1.0)
-        return self.start * (self.end / self.start) ** p
-
-
-DEFAULT_BETA_SCHEDULE = ExponentialBetaSchedule()
+#: beta_j before any schedule update. The schedule itself (start -> end over env steps) is the
+#: BetaSchedule callback's, configured in conf/agent/s2r.yaml: 1e-4 -> 1e-2 (PI-SAC's ceb_beta).
+#: Early on rho_bar is random and z'_j carry little task information: a strong bottleneck then
+#: would compress away what the predictors cannot explain yet.
+DEFAULT_BETA_START = 1e-4
 
 
 def gaussian_kl_std_normal(mu: torch.Tensor, std: torch.Tensor) -> torch.Tensor:
@@ -122,7 +107,7 @@ class MCEBLoss(AuxLoss):
         n_views: int = 2,
         objective: str = "mceb",
         predict: str = "both",
-        beta_init: float | Sequence[float] = DEFAULT_BETA_SCHEDULE.start,
+        beta_init: float | Sequence[float] = DEFAULT_BETA_START,
         learn_predictor_std: bool = False,
         min_std: float = 1e-4,
     ) -> None:
