@@ -6,8 +6,8 @@ import math
 
 import pytest
 import torch
-
 from s2r_lightning.callbacks import BetaSchedule, ExponentialSchedule
+
 from s2r_lightning.counters import Counters
 from s2r_lightning.losses.s2r import MCEBLoss
 

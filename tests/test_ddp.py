@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import csv
 import os
 import signal
 import subprocess
@@ -13,6 +12,8 @@ from pathlib import Path
 import torch
 from cfg import TINY
 
+from s2r_lightning.compare import first_difference, metric_rows
+
 ARGS = [*TINY, "agent=s2r", "steps=320", "eval.every=160", "checkpoint.every=160",
         "trainer.devices=2", "trainer.strategy=ddp", "trainer.accelerator=cpu"]
 
@@ -21,9 +22,7 @@ def cli(run_dir: Path, *extra: str) -> list[str]:
     return [sys.executable, "-m", "s2r_lightning.train", *ARGS, f"run_dir={run_dir}", *extra]
 
 
-def rows(run_dir: Path) -> list[dict[str, str]]:
-    with open(run_dir / "metrics.csv", newline="") as f:
-        return [{k: v for k, v in r.items() if not k.startswith("perf/")} for r in csv.DictReader(f)]
+rows = metric_rows
 
 
 def test_ddp_two_ranks_train_in_sync_and_resume_exactly(tmp_path: Path) -> None:
@@ -54,7 +53,4 @@ def test_ddp_two_ranks_train_in_sync_and_resume_exactly(tmp_path: Path) -> None:
     proc.wait(timeout=60)
     resumed = subprocess.run(cli(run_b, "resume=last"), cwd=tmp_path, capture_output=True, text=True, timeout=400)
     assert resumed.returncode == 0, resumed.stderr[-3000:]
-    assert rows(run_a) == rows(run_b)
-    sb = torch.load(run_b / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=False)
-    for key, value in ckpt["state_dict"].items():
-        assert torch.equal(value, sb["state_dict"][key]), key
+    assert first_difference(run_a, run_b) is None

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import csv
 import os
 import signal
 import subprocess
@@ -11,8 +10,9 @@ import time
 from pathlib import Path
 
 import pytest
-import torch
 from cfg import TINY
+
+from s2r_lightning.compare import first_difference, metric_rows
 
 ARGS = [*TINY, "agent=s2r", "steps=240", "checkpoint.every=80", "eval.every=80", "trainer.deterministic=true"]
 
@@ -21,14 +21,7 @@ def cli(run_dir: Path, *extra: str) -> list[str]:
     return [sys.executable, "-m", "s2r_lightning.train", *ARGS, f"run_dir={run_dir}", *extra]
 
 
-def rows(run_dir: Path) -> list[dict[str, str]]:
-    with open(run_dir / "metrics.csv", newline="") as f:
-        # perf/ columns are wall-clock rates: everything else must match bit for bit
-        return [{k: v for k, v in r.items() if not k.startswith("perf/")} for r in csv.DictReader(f)]
-
-
-def final_state(run_dir: Path) -> dict:
-    return torch.load(run_dir / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=False)
+rows = metric_rows
 
 
 @pytest.fixture(scope="module")
@@ -60,13 +53,9 @@ def test_killed_run_resumes_bit_exact(reference: Path, tmp_path: Path, sig: int)
     run_b = tmp_path / "run"
     done = _interrupt_and_resume(run_b, sig, tmp_path)
     assert done.returncode == 0, done.stderr[-3000:]
-    a, b = rows(reference), rows(run_b)
-    assert len(a) == len(b)
-    assert a == b  # same losses, episode returns and eval returns, row for row
-    sa, sb = final_state(reference), final_state(run_b)
-    assert sa["counters"] == sb["counters"]
-    for key, value in sa["state_dict"].items():
-        assert torch.equal(value, sb["state_dict"][key]), key
+    # same losses, episode and eval returns row for row; same counters and final parameters
+    assert first_difference(reference, run_b) is None
+    assert len(rows(run_b)) > 10
 
 
 def test_resume_refuses_another_config(reference: Path, tmp_path: Path) -> None:

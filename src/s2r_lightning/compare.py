@@ -1,0 +1,56 @@
+"""Compare two run directories: are they the same experiment, row for row and bit for bit?
+
+    python -m s2r_lightning.compare runs/a runs/b
+
+Compares metrics.csv (every column but the wall-clock perf/ rates) and the parameters, counters
+of checkpoints/last.ckpt. Exit code 0 when identical, 1 otherwise (the first difference printed).
+"""
+
+from __future__ import annotations
+
+import csv
+import sys
+from pathlib import Path
+
+import torch
+
+
+def metric_rows(run_dir: str | Path) -> list[dict[str, str]]:
+    """metrics.csv rows without the perf/ columns (rates measured in wall-clock time)."""
+    with open(Path(run_dir) / "metrics.csv", newline="") as f:
+        return [{k: v for k, v in r.items() if not k.startswith("perf/")} for r in csv.DictReader(f)]
+
+
+def first_difference(a: str | Path, b: str | Path) -> str | None:
+    """None if the runs match; otherwise a one-line description of the first difference."""
+    ra, rb = metric_rows(a), metric_rows(b)
+    if len(ra) != len(rb):
+        return f"metrics.csv: {len(ra)} rows vs {len(rb)}"
+    for i, (x, y) in enumerate(zip(ra, rb, strict=True)):
+        if x != y:
+            keys = [k for k in sorted(set(x) | set(y)) if x.get(k) != y.get(k)]
+            return f"metrics.csv row {i} (env_step {x.get('env_step')}): {keys[0]} {x.get(keys[0])!r} vs {y.get(keys[0])!r}"
+    ca = torch.load(Path(a) / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=False)
+    cb = torch.load(Path(b) / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=False)
+    if ca["counters"] != cb["counters"]:
+        return f"counters: {ca['counters']} vs {cb['counters']}"
+    for key, value in ca["state_dict"].items():
+        if key not in cb["state_dict"] or not torch.equal(value, cb["state_dict"][key]):
+            return f"parameter {key} differs"
+    return None
+
+
+def main() -> None:
+    if len(sys.argv) != 3:
+        print("usage: python -m s2r_lightning.compare RUN_DIR_A RUN_DIR_B", file=sys.stderr)
+        raise SystemExit(2)
+    diff = first_difference(sys.argv[1], sys.argv[2])
+    if diff is None:
+        print(f"identical: {len(metric_rows(sys.argv[1]))} metric rows, final parameters and counters")
+        raise SystemExit(0)
+    print(f"different: {diff}")
+    raise SystemExit(1)
+
+
+if __name__ == "__main__":
+    main()
