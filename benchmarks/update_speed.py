@@ -18,13 +18,19 @@ shared CPU hits every figure alike. Figures are medians over all timed samples o
   a 6-d action. Hyperparameters are the project's configs (conf/agent/*.yaml via build.py).
   Updates are timed in pairs of consecutive updates (every pair holds two critic steps, one
   actor + alpha step, one target EMA and, for s2r, two aux steps); the figure is pair / 2.
-- lightning_ms_per_update[agent]: a second, identical module driven by `lightning.Trainer.fit`
-  (manual optimisation, the module's `training_step(dataloader_iter)`, a DataLoader over an
+- lightning_ms_per_update[agent]: the same module driven by `lightning.Trainer.fit` (manual
+  optimisation, the module's `training_step(dataloader_iter)`, a DataLoader over an
   IterableDataset yielding the same batch, batch_size=None, TargetEMA as a callback). One update
   = the loop period between successive `on_train_batch_start` hooks, so it includes everything
   Lightning does per batch (hooks, optimiser wrappers, manual_backward, the EMA callback). The
   first pair of each fit is warm-up. lightning_overhead = lightning / direct (rad's; every
   agent's in lightning_overhead_by_agent).
+  One module serves both paths: after each fit the Trainer is detached and the fit's own Adam
+  optimisers become the module's standalone ones, so direct and Lightning updates run on the
+  same parameter and optimiser-state memory (two separately built modules differ by up to ~10 %
+  on this CPU from memory placement alone). The order (direct / Lightning) alternates by round.
+- page_faults_per_update[agent]: minor page faults (getrusage) per direct update; fresh pages
+  from the allocator (glibc serves blocks over its mmap threshold, at most 32 MiB, by mmap).
 - passes[agent]: forward hooks on the online conv trunk (shared by critic and actor) and on the
   target encoder's trunk, over one pair of updates (untimed): every call as
   "<online|target> <grad|no_grad> <batch>", "+bwd" once a backward went through it. encoder_model_ms
@@ -44,6 +50,7 @@ import argparse
 import json
 import logging
 import os
+import resource
 import statistics
 import time
 import warnings
@@ -105,9 +112,8 @@ class Agent:
     cfg: DictConfig
     obs_shape: tuple[int, ...]
     batch: ReplayBatch
-    direct: SACModule
-    lightning: SACModule
-    ema: TargetEMA  # the direct module's; every Trainer gets its own (make_ema)
+    module: SACModule  # driven directly and by Lightning (see lightning_updates)
+    ema: TargetEMA  # for direct calls; every Trainer gets its own (make_ema)
 
 
 def make_ema(cfg: DictConfig) -> TargetEMA:
@@ -149,22 +155,18 @@ def build_agent(name: str, cfg: DictConfig, seed: int) -> Agent:
     else:
         size = build.render_size(cfg)
         obs_shape = (3 * frame_stack, size, size)
-    modules = []
-    for _ in range(2):  # identical weights: the direct and the Lightning module
-        torch.manual_seed(seed)
-        aux = build.aux_loss(cfg, feature_dim=int(cfg.agent.feature_dim), action_dim=ACTION_DIM)
-        modules.append(
-            SACModule(
-                obs_shape=obs_shape,
-                action_dim=ACTION_DIM,
-                hp=build.hyper(cfg),
-                aux=aux,
-                counters=Counters(),
-                log_every=int(cfg.logger.log_every),
-            )
-        )
+    torch.manual_seed(seed)
+    aux = build.aux_loss(cfg, feature_dim=int(cfg.agent.feature_dim), action_dim=ACTION_DIM)
+    module = SACModule(
+        obs_shape=obs_shape,
+        action_dim=ACTION_DIM,
+        hp=build.hyper(cfg),
+        aux=aux,
+        counters=Counters(),
+        log_every=int(cfg.logger.log_every),
+    )
     batch = make_batch(obs_shape, frame_stack, seed)
-    return Agent(name, cfg, obs_shape, batch, modules[0], modules[1], make_ema(cfg))
+    return Agent(name, cfg, obs_shape, batch, module, make_ema(cfg))
 
 
 def compose_agents(names: list[str]) -> dict[str, DictConfig]:
@@ -249,7 +251,8 @@ class EncoderBench:
 # ----------------------------------------------------------------------------- direct updates
 def direct_updates(agent: Agent, n: int) -> list[float]:
     """n updates called directly, each timed with its EMA (after every `every`-th update)."""
-    m, ema, batch = agent.direct, agent.ema, agent.batch
+    m, ema, batch = agent.module, agent.ema, agent.batch
+    assert m._trainer is None, "direct updates must not go through a Trainer"
 
     def one() -> None:
         m.update(batch)
@@ -285,7 +288,7 @@ class PassRecorder:
 
 def record_passes(agent: Agent) -> dict[str, Any]:
     """Run one pair of direct updates (untimed) with hooks on both trunks; summarise."""
-    m = agent.direct
+    m = agent.module
     if not m.pixels:
         direct_updates(agent, 2)
         return {"per_2_updates": {}, "sequence": []}
@@ -347,7 +350,12 @@ class _LoopTimer(L.Callback):
 
 
 def lightning_updates(agent: Agent, warm: int, n: int) -> list[float]:
-    """One Trainer.fit over warm + n batches; the n timed loop periods (seconds)."""
+    """One Trainer.fit over warm + n batches; the n timed loop periods (seconds).
+
+    Afterwards the Trainer is detached and the fit's optimisers (configure_optimizers makes new
+    ones per fit) become the module's standalone optimisers, so the next direct updates run on
+    the very same optimiser state.
+    """
     timer = _LoopTimer()
     trainer = L.Trainer(
         accelerator="cpu",
@@ -362,7 +370,10 @@ def lightning_updates(agent: Agent, warm: int, n: int) -> list[float]:
         limit_val_batches=0,
     )
     loader = DataLoader(_SameBatch(agent.batch, warm + n), batch_size=None, num_workers=0)
-    trainer.fit(agent.lightning, train_dataloaders=loader)
+    module = agent.module
+    trainer.fit(module, train_dataloaders=loader)
+    module.trainer = None  # type: ignore[assignment]  # direct calls: no Trainer attached
+    module._standalone_opts = list(trainer.optimizers)
     # After the last batch the loop starts one more iteration (its hook fires, then
     # training_step's next() ends the epoch), so every real update has a clean period.
     periods = [b - a for a, b in zip(timer.starts, timer.starts[1:], strict=False)]
@@ -372,6 +383,10 @@ def lightning_updates(agent: Agent, warm: int, n: int) -> list[float]:
 
 
 # ----------------------------------------------------------------------------- main
+def _minor_faults() -> int:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+
+
 def _ms(xs: list[float]) -> float:
     return statistics.median(xs) * 1e3
 
@@ -387,18 +402,28 @@ def run(names: list[str], plan: Plan, quick: bool, threads: int, seed: int) -> d
     fwd_s: list[float] = []
     direct: dict[str, list[float]] = {n: [] for n in names}
     light: dict[str, list[float]] = {n: [] for n in names}
+    faults: dict[str, list[float]] = {n: [] for n in names}
+    enc_faults: list[float] = []
     passes: dict[str, dict[str, Any]] = {}
     t_start = time.perf_counter()
     setup_s = t_start - t_setup
     for r in range(plan.rounds):
         gemm_s += gemm_seconds(plan.gemm_reps)
+        f0 = _minor_faults()
         fb_s += _time_calls(enc.fwd_bwd, plan.encoder_reps)
+        enc_faults.append((_minor_faults() - f0) / plan.encoder_reps)
         fwd_s += _time_calls(enc.fwd, plan.encoder_reps)
         for n, agent in agents.items():
-            if r == 0:  # warm-up pair of the direct module, with the pass-counting hooks
+            k = 2 * plan.pairs[n]
+            if r == 0:  # warm-up pair of direct updates, with the pass-counting hooks
                 passes[n] = record_passes(agent)
-            direct[n] += _pairs(direct_updates(agent, 2 * plan.pairs[n]))
-            light[n] += _pairs(lightning_updates(agent, warm=2, n=2 * plan.pairs[n]))
+            for path in ("direct", "lightning") if r % 2 == 0 else ("lightning", "direct"):
+                if path == "lightning":
+                    light[n] += _pairs(lightning_updates(agent, warm=2, n=k))
+                    continue
+                f0 = _minor_faults()
+                direct[n] += _pairs(direct_updates(agent, k))
+                faults[n].append((_minor_faults() - f0) / k)
         print(
             f"round {r + 1}/{plan.rounds} done ({time.perf_counter() - t_start:.1f} s)", flush=True
         )
@@ -427,6 +452,8 @@ def run(names: list[str], plan: Plan, quick: bool, threads: int, seed: int) -> d
         "lightning_overhead_agent": "rad" if "rad" in lo else names[-1],
         "lightning_overhead_by_agent": lo,
         "passes": passes,
+        "page_faults_per_update": {n: statistics.median(faults[n]) for n in names},
+        "encoder_fwd_bwd_page_faults": statistics.median(enc_faults),
     }
     if {"rad", "s2r"} <= passes.keys():
         diff = Counter(passes["s2r"]["per_2_updates"])
@@ -434,7 +461,7 @@ def run(names: list[str], plan: Plan, quick: bool, threads: int, seed: int) -> d
         extra = {k: v for k, v in sorted(diff.items()) if v}
         result["s2r_minus_rad_passes_per_2_updates"] = extra
         result["s2r_passes_as_expected"] = extra == expected_s2r_extra(
-            BATCH, agents["s2r"].direct.n_views
+            BATCH, agents["s2r"].module.n_views
         )
     goals: dict[str, bool | None] = {
         "rad_over_encoder<=2.2": None

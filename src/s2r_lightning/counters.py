@@ -1,4 +1,4 @@
-"""The project's own step counters (never trainer.global_step: it counts optimiser steps)."""
+"""The project's own step counters (never Lightning's step counter: it counts optimiser steps)."""
 
 from __future__ import annotations
 
