@@ -29,8 +29,9 @@ shared CPU hits every figure alike. Figures are medians over all timed samples o
   optimisers become the module's standalone ones, so direct and Lightning updates run on the
   same parameter and optimiser-state memory (two separately built modules differ by up to ~10 %
   on this CPU from memory placement alone). The order (direct / Lightning) alternates by round.
-- page_faults_per_update[agent]: minor page faults (getrusage) per direct update; fresh pages
-  from the allocator (glibc serves blocks over its mmap threshold, at most 32 MiB, by mmap).
+- page_faults_per_update[agent] (lightning_page_faults_per_update, encoder_fwd_bwd_page_faults):
+  minor page faults (getrusage) per update: fresh pages the allocator had to map, ~1 us each
+  (glibc maps blocks over its mmap threshold, at most 32 MiB, afresh, and trims the heap top).
 - passes[agent]: forward hooks on the online conv trunk (shared by critic and actor) and on the
   target encoder's trunk, over one pair of updates (untimed): every call as
   "<online|target> <grad|no_grad> <batch>", "+bwd" once a backward went through it. encoder_model_ms
@@ -47,6 +48,7 @@ The last printed line is one JSON object with every figure.
 from __future__ import annotations
 
 import argparse
+import copy
 import json
 import logging
 import os
@@ -70,6 +72,7 @@ from torch.utils.data import DataLoader, IterableDataset
 from s2r_lightning import build
 from s2r_lightning.config import CONF_DIR, preprocess_argv
 from s2r_lightning.counters import Counters
+from s2r_lightning.cpu_alloc import keep_freed_memory
 from s2r_lightning.data.replay import ReplayBatch
 from s2r_lightning.module import SACModule
 from s2r_lightning.nets.encoder import PixelEncoder
@@ -339,18 +342,22 @@ class _LoopTimer(L.Callback):
 
     def __init__(self) -> None:
         self.starts: list[float] = []
+        self.faults: list[int] = []
 
     def on_train_batch_start(
         self, trainer: L.Trainer, pl_module: Any, batch: Any, batch_idx: int
     ) -> None:
         self.starts.append(time.perf_counter())
+        self.faults.append(_minor_faults())
 
     def on_train_end(self, trainer: L.Trainer, pl_module: Any) -> None:
         self.starts.append(time.perf_counter())
+        self.faults.append(_minor_faults())
 
 
-def lightning_updates(agent: Agent, warm: int, n: int) -> list[float]:
-    """One Trainer.fit over warm + n batches; the n timed loop periods (seconds).
+def lightning_updates(agent: Agent, warm: int, n: int) -> tuple[list[float], float]:
+    """One Trainer.fit over warm + n batches: the n timed loop periods (seconds) and the minor
+    page faults per timed update.
 
     Afterwards the Trainer is detached and the fit's optimisers (configure_optimizers makes new
     ones per fit) become the module's standalone optimisers, so the next direct updates run on
@@ -362,7 +369,7 @@ def lightning_updates(agent: Agent, warm: int, n: int) -> list[float]:
         devices=1,
         max_epochs=1,
         logger=False,
-        callbacks=[make_ema(agent.cfg), timer],
+        callbacks=[copy.copy(agent.ema), timer],  # a TargetEMA of the same taus
         enable_checkpointing=False,
         enable_progress_bar=False,
         enable_model_summary=False,
@@ -379,10 +386,15 @@ def lightning_updates(agent: Agent, warm: int, n: int) -> list[float]:
     periods = [b - a for a, b in zip(timer.starts, timer.starts[1:], strict=False)]
     if len(periods) < warm + n:
         raise RuntimeError(f"Lightning ran {len(periods)} updates, expected {warm + n}")
-    return periods[warm : warm + n]
+    return periods[warm : warm + n], (timer.faults[warm + n] - timer.faults[warm]) / n
 
 
 # ----------------------------------------------------------------------------- main
+def _cpu_seconds() -> float:
+    r = resource.getrusage(resource.RUSAGE_SELF)
+    return r.ru_utime + r.ru_stime
+
+
 def _minor_faults() -> int:
     return resource.getrusage(resource.RUSAGE_SELF).ru_minflt
 
@@ -403,9 +415,10 @@ def run(names: list[str], plan: Plan, quick: bool, threads: int, seed: int) -> d
     direct: dict[str, list[float]] = {n: [] for n in names}
     light: dict[str, list[float]] = {n: [] for n in names}
     faults: dict[str, list[float]] = {n: [] for n in names}
+    light_faults: dict[str, list[float]] = {n: [] for n in names}
     enc_faults: list[float] = []
     passes: dict[str, dict[str, Any]] = {}
-    t_start = time.perf_counter()
+    t_start, cpu_start = time.perf_counter(), _cpu_seconds()
     setup_s = t_start - t_setup
     for r in range(plan.rounds):
         gemm_s += gemm_seconds(plan.gemm_reps)
@@ -419,7 +432,9 @@ def run(names: list[str], plan: Plan, quick: bool, threads: int, seed: int) -> d
                 passes[n] = record_passes(agent)
             for path in ("direct", "lightning") if r % 2 == 0 else ("lightning", "direct"):
                 if path == "lightning":
-                    light[n] += _pairs(lightning_updates(agent, warm=2, n=k))
+                    periods, lf = lightning_updates(agent, warm=2, n=k)
+                    light[n] += _pairs(periods)
+                    light_faults[n].append(lf)
                     continue
                 f0 = _minor_faults()
                 direct[n] += _pairs(direct_updates(agent, k))
@@ -453,6 +468,7 @@ def run(names: list[str], plan: Plan, quick: bool, threads: int, seed: int) -> d
         "lightning_overhead_by_agent": lo,
         "passes": passes,
         "page_faults_per_update": {n: statistics.median(faults[n]) for n in names},
+        "lightning_page_faults_per_update": {n: statistics.median(light_faults[n]) for n in names},
         "encoder_fwd_bwd_page_faults": statistics.median(enc_faults),
     }
     if {"rad", "s2r"} <= passes.keys():
@@ -490,6 +506,9 @@ def run(names: list[str], plan: Plan, quick: bool, threads: int, seed: int) -> d
             "lightning": L.__version__,
             "setup_s": setup_s,
             "timed_s": time.perf_counter() - t_start,
+            # CPU seconds this process got per wall second while timing: ~torch_threads on an
+            # idle machine; well below it, other processes took the cores (figures inflated)
+            "cpu_per_wall": (_cpu_seconds() - cpu_start) / (time.perf_counter() - t_start),
             # 1-min load average before / after: above ~1 other processes share the 2 cores
             "load_avg_1min": [round(load_start, 2), round(os.getloadavg()[0], 2)],
             "quick": quick,
@@ -512,7 +531,14 @@ def main() -> None:
         help="torch.set_num_threads (0: leave the machine default)",
     )
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--default-malloc",
+        action="store_true",
+        help="leave glibc's mmap/trim thresholds alone (training raises them: cpu_alloc.py)",
+    )
     args = parser.parse_args()
+    # Measure the process as training runs it: train() keeps freed memory (cpu_alloc.py).
+    malloc_tuned = False if args.default_malloc else keep_freed_memory()
     names = [a for a in AGENTS if a in {s.strip() for s in args.agents.split(",")}]
     unknown = {s.strip() for s in args.agents.split(",")} - set(AGENTS)
     if unknown or not names:
@@ -528,6 +554,7 @@ def main() -> None:
     warnings.filterwarnings("ignore", message=".*dataloader_iter.*")
     warnings.filterwarnings("ignore", message=".*LeafSpec.*")
     result = run(names, plan, args.quick, args.threads, args.seed)
+    result["malloc_tuned"] = malloc_tuned
     print(json.dumps(result))
 
 

@@ -65,7 +65,7 @@ def _tiny_agent(us, aux: bool):
         not_done=torch.ones(4, 1),
         discount=torch.full((4, 1), 0.99),
     )
-    return us.Agent("x", None, (9, 24, 24), batch, module, module, us.TargetEMA())
+    return us.Agent("x", None, (9, 24, 24), batch, module, us.TargetEMA())
 
 
 def test_pass_counts_of_rad_and_s2r(us) -> None:
@@ -76,3 +76,22 @@ def test_pass_counts_of_rad_and_s2r(us) -> None:
     assert rad == {"online grad 4 +bwd": 2, "online no_grad 4": 3, "target no_grad 4": 2}
     extra = {k: s2r.get(k, 0) - rad.get(k, 0) for k in s2r.keys() | rad.keys()}
     assert {k: v for k, v in extra.items() if v} == us.expected_s2r_extra(4, n_views=2)
+
+
+def test_lightning_and_direct_updates_share_the_module(us) -> None:
+    import logging
+    import warnings
+
+    for name in ("lightning.pytorch", "lightning.fabric"):
+        logging.getLogger(name).setLevel(logging.ERROR)
+    agent = _tiny_agent(us, aux=True)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        periods, faults = us.lightning_updates(agent, warm=2, n=4)
+    assert len(periods) == 4 and all(p > 0 for p in periods) and faults >= 0
+    m = agent.module
+    assert m._trainer is None and m.counters.updates == 6
+    opts = m._standalone_opts
+    assert len(opts) == 4 and all(o.state for o in opts)  # the fit's optimisers, with state
+    assert len(us.direct_updates(agent, 2)) == 2
+    assert m._standalone_opts is opts and m.counters.updates == 8

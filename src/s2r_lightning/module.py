@@ -7,6 +7,7 @@ RAD (`augment.kind=crop|translate`) and S2R / other auxiliaries (`aux` set).
 from __future__ import annotations
 
 import copy
+import functools
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -118,16 +119,18 @@ class SACModule(L.LightningModule):
     def configure_optimizers(self) -> list[torch.optim.Optimizer]:
         hp = self.hp
         actor_params = list(self.actor.parameters()) + list(self.actor_encoder.head.parameters())
+        # fused: one kernel per step instead of a loop over tensors (3-4x faster steps on the CPU)
+        adam = functools.partial(torch.optim.Adam, fused=True)
         opts = [
-            torch.optim.Adam(self.critic.parameters(), lr=hp.critic_lr, betas=(hp.critic_beta, 0.999)),
-            torch.optim.Adam(actor_params, lr=hp.actor_lr, betas=(hp.actor_beta, 0.999)),
-            torch.optim.Adam([self.log_alpha], lr=hp.alpha_lr, betas=(hp.alpha_beta, 0.999)),
+            adam(self.critic.parameters(), lr=hp.critic_lr, betas=(hp.critic_beta, 0.999)),
+            adam(actor_params, lr=hp.actor_lr, betas=(hp.actor_beta, 0.999)),
+            adam([self.log_alpha], lr=hp.alpha_lr, betas=(hp.alpha_beta, 0.999)),
         ]
         if self.aux is not None:
             params = [p for p in self.aux.parameters() if p.requires_grad]  # not its EMA targets
             if self.aux.updates_encoder:
                 params += list(self.critic.encoder.parameters())
-            opts.append(torch.optim.Adam(params, lr=hp.aux_lr, betas=(hp.aux_beta, 0.999)))
+            opts.append(adam(params, lr=hp.aux_lr, betas=(hp.aux_beta, 0.999)))
         return opts
 
     @property

@@ -28,6 +28,7 @@ from s2r_lightning.callbacks import (
 )
 from s2r_lightning.config import CONF_DIR, ConfigError, preprocess_argv, validate
 from s2r_lightning.counters import Counters
+from s2r_lightning.cpu_alloc import keep_freed_memory
 from s2r_lightning.data.datamodule import EnvDataModule, StreamConfig
 from s2r_lightning.metrics_log import NonFiniteLossError
 from s2r_lightning.module import SACModule
@@ -143,6 +144,7 @@ def _trainer(cfg: DictConfig, callbacks: list[L.Callback], resume_step: int | No
 def train(cfg: DictConfig) -> dict[str, Any]:
     """Run (or resume) one training run; return its final counters and evaluation history."""
     validate(cfg)
+    keep_freed_memory()  # CPU updates re-mapped their activations every step (see cpu_alloc.py)
     if not cfg.logger.progress:  # quiet mode (CI): no Lightning banners either
         logging.getLogger("lightning.pytorch").setLevel(logging.WARNING)
         logging.getLogger("lightning.fabric").setLevel(logging.WARNING)
