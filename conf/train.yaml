@@ -42,6 +42,9 @@ checkpoint:
 hydra:
   run:
     dir: .                   # the run directory is run_dir, created by us after validation
+  sweep:                     # -m sweeps: each job's run_dir already differs (seed, task, agent, ...)
+    dir: .
+    subdir: .
   output_subdir: null        # no .hydra/ folder: run_dir/config.yaml holds the resolved config
   job:
     chdir: false
