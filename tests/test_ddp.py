@@ -54,3 +54,42 @@ def test_ddp_two_ranks_train_in_sync_and_resume_exactly(tmp_path: Path) -> None:
     resumed = subprocess.run(cli(run_b, "resume=last"), cwd=tmp_path, capture_output=True, text=True, timeout=400)
     assert resumed.returncode == 0, resumed.stderr[-3000:]
     assert first_difference(run_a, run_b) is None
+
+
+def _sync_check_worker(rank: int, port: int, perturb: bool, results) -> None:
+    import torch.distributed as dist
+
+    from s2r_lightning.module import SACHyper, SACModule
+
+    dist.init_process_group("gloo", init_method=f"tcp://127.0.0.1:{port}", rank=rank, world_size=2)
+    try:
+        torch.manual_seed(0)  # the same parameters on both ranks
+        m = SACModule(obs_shape=(5,), action_dim=2, hp=SACHyper(hidden_dim=8, augment="identity"))
+        if perturb and rank == 1:
+            with torch.no_grad():
+                m.log_alpha.add_(1e-6)
+        try:
+            m.assert_ranks_in_sync()
+            results[rank] = "in sync"
+        except RuntimeError as err:
+            results[rank] = str(err)
+    finally:
+        dist.destroy_process_group()
+
+
+def test_rank_sync_check_detects_a_diverged_rank() -> None:
+    import socket
+
+    import torch.multiprocessing as mp
+
+    for perturb in (False, True):
+        with socket.socket() as s:
+            s.bind(("127.0.0.1", 0))
+            port = s.getsockname()[1]
+        manager = mp.Manager()
+        results = manager.dict()
+        mp.spawn(_sync_check_worker, args=(port, perturb, results), nprocs=2, join=True)
+        if perturb:
+            assert all("DDP ranks diverged" in results[r] for r in (0, 1))
+        else:
+            assert dict(results) == {0: "in sync", 1: "in sync"}

@@ -1,16 +1,14 @@
 # @package _global_
 # Smoke test: the whole pipeline (collection, every optimiser, evaluation, checkpoints) in well
-# under 3 minutes on 2 CPU cores for any agent and setting. Not a learning run: small frames,
-# short episodes, tiny networks. Override anything on the command line as usual.
+# under 3 minutes on 2 CPU cores for any agent and setting. Not a learning run: the paper's
+# frames (100x100, crop 84: rendering costs the same at smaller sizes here), short episodes,
+# small networks and batches. Override anything on the command line as usual.
 steps: 1000                  # ENV steps
 env:
-  image_size: 64             # smaller render (the paper's is 100) so a frame costs less here
   episode_length: 250        # ENV steps per episode
 replay:
   capacity: 2000
 agent:
-  image_size: null
-  crop_size: 56              # 64 -> 56 crop keeps RAD's ratio (100 -> 84) roughly
   hidden_dim: 64
   batch_size: 16
   init_steps: 40             # POLICY steps

@@ -288,7 +288,11 @@ class SACModule(L.LightningModule):
         """DDP: every rank must hold the same parameters, targets and temperature."""
         flat = torch.cat([t.detach().float().flatten() for t in self.state_dict().values() if t.is_floating_point()])
         probe = torch.stack([flat.sum(), flat.square().sum(), flat[::97].sum()])
-        gathered = self.all_gather(probe)  # (world, 3)
+        if not torch.distributed.is_available() or not torch.distributed.is_initialized():
+            return
+        parts = [torch.zeros_like(probe) for _ in range(torch.distributed.get_world_size())]
+        torch.distributed.all_gather(parts, probe)
+        gathered = torch.stack(parts)  # (world, 3)
         if not torch.equal(gathered.min(0).values, gathered.max(0).values):
             raise RuntimeError(f"DDP ranks diverged at env step {self.counters.total_env_steps}: {gathered.tolist()}")
 
