@@ -7,11 +7,16 @@
 #   bash benchmarks/gpu_check.sh --record   # also appends the markdown block to docs/benchmarks.md
 # On the lent device machines (torch and lightning installed, dm-control / mujoco / hydra not):
 # carry wheels in .whl/ (see the device README); they are installed to /tmp/site when present.
+# A dry run of the script's plumbing on a CPU machine (not a GPU check; nothing is recorded):
+#   GPU_CHECK_ACCELERATOR=cpu GPU_CHECK_STEPS=400 \
+#   GPU_CHECK_ARGS="agent.init_steps=20 agent.batch_size=16 agent.hidden_dim=64 eval.episodes=1" \
+#   bash benchmarks/gpu_check.sh
 set -euo pipefail
 cd "$(dirname "$0")/.."
 RECORD=0; [ "${1:-}" = "--record" ] && RECORD=1
 OUT_DIR="${OUT:-runs/gpu_check}"
 mkdir -p "$OUT_DIR"
+rm -rf "$OUT_DIR/smoke" "$OUT_DIR/s2r_cup_catch_20k"  # this script's own runs from a previous check
 PY="${PYTHON:-python3}"
 export MUJOCO_GL="${MUJOCO_GL:-egl}" PYTHONUNBUFFERED=1
 if compgen -G ".whl/*.whl" >/dev/null; then
@@ -22,29 +27,40 @@ if ! "$PY" -c "import s2r_lightning.callbacks" 2>/dev/null; then
   "$PY" -m pip install -q --no-deps --no-build-isolation --no-index --target /tmp/s2r_site .
   export PYTHONPATH="/tmp/s2r_site:${PYTHONPATH:-}"
 fi
-"$PY" -c "import torch; assert torch.cuda.is_available(), 'no CUDA device'; print('device:', torch.cuda.get_device_name(0))"
-
-COMMON=(trainer.accelerator=gpu trainer.devices=1 replay.storage=device logger=quiet)
+ACCEL="${GPU_CHECK_ACCELERATOR:-gpu}"
+STEPS="${GPU_CHECK_STEPS:-20000}"
+if [ "$ACCEL" = gpu ]; then
+  "$PY" -c "import torch; assert torch.cuda.is_available(), 'no CUDA device'; print('device:', torch.cuda.get_device_name(0))"
+else
+  RECORD=0  # a CPU dry run checks the plumbing only
+fi
+read -r -a EXTRA <<< "${GPU_CHECK_ARGS:-}"
+COMMON=(trainer.accelerator="$ACCEL" trainer.devices=1 replay.storage=device logger=quiet)
 t0=$(date +%s)
 "$PY" -m s2r_lightning.train preset=smoke agent=s2r "${COMMON[@]}" run_dir="$OUT_DIR/smoke"
 t1=$(date +%s)
-"$PY" -m s2r_lightning.train task=cup_catch agent=s2r steps=20000 eval.every=10000 eval.episodes=5 \
-  checkpoint.every=20000 logger.log_every=250 "${COMMON[@]}" run_dir="$OUT_DIR/s2r_cup_catch_20k"
+"$PY" -m s2r_lightning.train task=cup_catch agent=s2r steps="$STEPS" eval.every=$((STEPS / 2)) eval.episodes=5 \
+  checkpoint.every="$STEPS" logger.log_every=$(( STEPS / 80 > 1 ? STEPS / 80 : 1 )) "${COMMON[@]}" "${EXTRA[@]}" \
+  run_dir="$OUT_DIR/s2r_cup_catch_20k"
 t2=$(date +%s)
 
-"$PY" - "$OUT_DIR" "$((t1 - t0))" "$((t2 - t1))" "$RECORD" <<'PY'
+"$PY" - "$OUT_DIR" "$((t1 - t0))" "$((t2 - t1))" "$RECORD" "$STEPS" <<'PY'
 import csv, json, statistics, subprocess, sys, datetime
 from pathlib import Path
 import torch
 out, smoke_s, run_s, record = Path(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3]), sys.argv[4] == "1"
+steps = int(sys.argv[5])
 rows = list(csv.DictReader(open(out / "s2r_cup_catch_20k" / "metrics.csv")))
 rates = [r for r in rows if r.get("perf/env_steps_per_s")]
 steady = rates[len(rates) // 2:] or rates  # after init_steps and warm-up
+if not steady:
+    sys.exit("gpu_check: no perf/ rows in metrics.csv (the run made no logged updates)")
 evals = [(float(r["env_step"]), float(r["eval/episode_return"])) for r in rows if r.get("eval/episode_return")]
 fig = {
-    "device": torch.cuda.get_device_name(0),
+    "device": torch.cuda.get_device_name(0) if torch.cuda.is_available() else "cpu (dry run)",
     "smoke_wall_s": smoke_s,
-    "s2r_20k_wall_s": run_s,
+    "s2r_wall_s": run_s,
+    "s2r_env_steps": steps,
     "env_steps_per_s": statistics.median(float(r["perf/env_steps_per_s"]) for r in steady),
     "updates_per_s": statistics.median(float(r["perf/updates_per_s"]) for r in steady),
     "eval": evals,
@@ -52,9 +68,9 @@ fig = {
     "commit": subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip(),
 }
 md = (f"\n### GPU check ({fig['date']}, {fig['device']}, commit {fig['commit']})\n\n"
-      "`bash benchmarks/gpu_check.sh`: smoke preset and 20k env steps of S2R on cup_catch, "
+      f"`bash benchmarks/gpu_check.sh`: smoke preset and {steps} env steps of S2R on cup_catch, "
       "buffer and crops on the device.\n\n| figure | value |\n|---|---|\n"
-      f"| smoke preset wall time | {smoke_s} s |\n| S2R cup_catch 20k env steps wall time | {run_s} s |\n"
+      f"| smoke preset wall time | {smoke_s} s |\n| S2R cup_catch {steps} env steps wall time | {run_s} s |\n"
       f"| env steps/s (median, second half) | {fig['env_steps_per_s']:.1f} |\n"
       f"| updates/s (median, second half) | {fig['updates_per_s']:.1f} |\n"
       f"| eval returns (env step, return) | {evals} |\n")
