@@ -169,6 +169,10 @@ class SACModule(L.LightningModule):
         batch = next(dataloader_iter)
         if isinstance(batch, tuple | list):  # Lightning's iterator wrapper yields (batch, idx, dl_idx)
             batch = batch[0]
+        # A pulled batch is not moved by Lightning: ram / memmap storage on a GPU run lands here
+        # on the host (the device storage is already on self.device: then this is a no-op).
+        if batch.obs.device != self.device:
+            batch = batch.to(self.device, non_blocking=True)
         metrics = self.update(batch)
         self.metrics.add(metrics, env_step=self.counters.total_env_steps)
         if self.counters.updates % self.log_every == 0:
