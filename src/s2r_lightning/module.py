@@ -21,6 +21,7 @@ from torch import nn
 
 from s2r_lightning.counters import Counters
 from s2r_lightning.data.augment import eval_transform, make_views
+from s2r_lightning.data.replay import ReplayBatch
 from s2r_lightning.losses.base import AuxBatch, AuxLoss
 from s2r_lightning.losses.sac import actor_loss, alpha_loss, critic_loss, soft_td_target
 from s2r_lightning.metrics_log import MetricAccumulator, NonFiniteLossError
@@ -179,8 +180,13 @@ class SACModule(L.LightningModule):
             self.flush_metrics()
         return metrics
 
-    def update(self, batch: Any) -> dict[str, torch.Tensor]:
-        """One SAC update (+ aux) on a ReplayBatch. Returns detached scalar metrics."""
+    def update(self, batch: ReplayBatch) -> dict[str, torch.Tensor]:
+        """One update (Algorithm 1, lines 8-13): views, critic, actor + alpha, aux.
+
+        batch.obs / next_obs: uint8 (B, S*C, H, W) (or float (B, D) for state), action (B, A),
+        reward / not_done / discount (B, 1). Views: (V, B, S*C, crop, crop); view 0 feeds the RL
+        losses. Returns detached scalar metrics (no host sync).
+        """
         critic_opt, actor_opt, alpha_opt, *aux_opt = self._optimizers()
         hp = self.hp
         if self.pixels:
