@@ -16,6 +16,9 @@ from typing import Any
 import lightning as L
 import torch
 
+from s2r_lightning.counters import crossed
+from s2r_lightning.data.datamodule import rank_sidecar
+
 
 def _atomic_link(src: Path, dst: Path) -> None:
     """Give `src`'s bytes the name `dst` atomically (hard link + rename; copy if no links)."""
@@ -31,10 +34,6 @@ def _atomic_link(src: Path, dst: Path) -> None:
     os.replace(tmp, dst)
 
 
-def rank_sidecar(path: str | Path, rank: int) -> Path:
-    return Path(f"{path}.rank{rank}")
-
-
 class EnvStepCheckpoint(L.Callback):
     def __init__(self, directory: str | Path, *, every: int, keep_last: int = 3, save_on_end: bool = True) -> None:
         if every < 1:
@@ -46,6 +45,10 @@ class EnvStepCheckpoint(L.Callback):
         self.keep_last = keep_last
         self.save_on_end = save_on_end
         self._last_saved_step = -1
+
+    @property
+    def last_saved_step(self) -> int:
+        return self._last_saved_step
 
     @property
     def last_path(self) -> Path:
@@ -85,8 +88,7 @@ class EnvStepCheckpoint(L.Callback):
                 side.unlink()
 
     def on_train_batch_end(self, trainer: L.Trainer, pl_module: Any, outputs: Any, batch: Any, batch_idx: int) -> None:
-        t = pl_module.counters.total_env_steps
-        if t // self.every > max(self._last_saved_step, 0) // self.every and t != self._last_saved_step:
+        if crossed(pl_module.counters.total_env_steps, self._last_saved_step, self.every):
             self.save(trainer, pl_module)
 
     def on_train_end(self, trainer: L.Trainer, pl_module: Any) -> None:

@@ -14,6 +14,8 @@ from typing import Any
 import lightning as L
 import numpy as np
 
+from s2r_lightning.counters import crossed
+
 
 def _frame_hwc(obs: np.ndarray) -> np.ndarray:
     """Newest RGB frame (H, W, 3) of a stacked channels-first observation."""
@@ -105,7 +107,7 @@ class Evaluation(L.Callback):
 
     def _due(self, pl_module: Any) -> bool:
         t = pl_module.counters.total_env_steps
-        return t // self.every > max(self._last_eval_step, 0) // self.every and t != self._last_eval_step
+        return crossed(t, self._last_eval_step, self.every)
 
     def on_train_batch_end(self, trainer: L.Trainer, pl_module: Any, outputs: Any, batch: Any, batch_idx: int) -> None:
         if trainer.is_global_zero and self._due(pl_module):

@@ -40,7 +40,7 @@ class GracefulStop(L.Callback):
             stop = trainer.strategy.reduce_boolean_decision(stop, all=False)
         if stop:
             pl_module.stop_requested = True
-            if pl_module.counters.total_env_steps != self.checkpoint._last_saved_step:
+            if pl_module.counters.total_env_steps != self.checkpoint.last_saved_step:
                 self.checkpoint.save(trainer, pl_module)
             name = signal.Signals(self.received).name if self.received else "a signal on another rank"
             if trainer.is_global_zero:

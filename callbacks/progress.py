@@ -33,7 +33,6 @@ class TrainEpisodeLogger(L.Callback):
             }
             for logger in pl_module.loggers:
                 logger.log_metrics(row, step=rec.env_step)
-            self.last_return = rec.episode_return
         collector.finished.clear()
 
 

@@ -176,7 +176,7 @@ def test_non_finite_loss_is_reported_with_name_and_step() -> None:
         not_done=b.not_done,
         discount=b.discount,
     )
-    m.metrics.add(m.update(bad), env_step=1234)
+    m.metrics.add(m.update(bad))
     with pytest.raises(NonFiniteLossError, match=r"non-finite critic_loss at env step 1234"):
         m.check_finite()
 

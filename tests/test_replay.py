@@ -172,17 +172,16 @@ def test_sample_covers_all_valid_transitions() -> None:
     assert len(actions) == len(ids)
 
 
-def make_filled(storage: str, seed: int = 0, **kw) -> FrameReplayBuffer:
-    buf = FrameReplayBuffer(
-        capacity=40,
-        frame_shape=FRAME,
-        action_dim=2,
-        frame_stack=3,
-        storage=storage,
-        n_step=2,
-        seed=seed,
-        **kw,
+def make_empty(storage: str, seed: int = 0, **kw) -> FrameReplayBuffer:
+    """The 40-slot, stack-3, 2-step buffer the state and backend tests share."""
+    return FrameReplayBuffer(
+        capacity=40, frame_shape=FRAME, action_dim=2, frame_stack=3, storage=storage, n_step=2,
+        seed=seed, **kw,
     )
+
+
+def make_filled(storage: str, seed: int = 0, **kw) -> FrameReplayBuffer:
+    buf = make_empty(storage, seed, **kw)
     feed(random_stream(np.random.default_rng(1), 15, 2), buf)
     return buf
 
@@ -203,15 +202,7 @@ def test_state_dict_roundtrip_same_samples(tmp_path) -> None:
     torch.save(buf.state_dict(), tmp_path / "replay.pt")
     expected = buf.sample(32)
     for storage in ("ram", "device"):  # the data travels with the state for both
-        fresh = FrameReplayBuffer(
-            capacity=40,
-            frame_shape=FRAME,
-            action_dim=2,
-            frame_stack=3,
-            storage=storage,
-            n_step=2,
-            seed=99,
-        )
+        fresh = make_empty(storage, seed=99)
         fresh.load_state_dict(torch.load(tmp_path / "replay.pt", weights_only=True))
         assert len(fresh) == len(buf)
         assert_batches_equal(expected, fresh.sample(32))
@@ -224,16 +215,7 @@ def test_memmap_reopen_gives_same_samples(tmp_path) -> None:
     assert "frames" not in buf.state_dict()["storage"]  # the bytes stay on disk
     expected = buf.sample(32)
     del buf
-    again = FrameReplayBuffer(
-        capacity=40,
-        frame_shape=FRAME,
-        action_dim=2,
-        frame_stack=3,
-        storage="memmap",
-        directory=tmp_path / "rb",
-        n_step=2,
-        seed=7,
-    )
+    again = make_empty("memmap", seed=7, directory=tmp_path / "rb")
     again.load_state_dict(torch.load(tmp_path / "replay.pt", weights_only=True))
     assert_batches_equal(expected, again.sample(32))
     with pytest.raises(ValueError, match="capacity"):

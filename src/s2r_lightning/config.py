@@ -143,12 +143,10 @@ def validate(cfg: DictConfig) -> None:
         _check(cfg, a + k, lambda v: isinstance(v, int | float) and 0 < v <= 1, "a float in (0, 1]")
     _check(cfg, a + "image_size", lambda v: v is None or _int(16)(v), "null or an integer >= 16")
     render = _get(cfg, a + "image_size") or _get(cfg, "env.image_size")
-    crop = _get(cfg, a + "crop_size")
     if aug == "crop":
         _check(cfg, a + "crop_size", lambda v: _int(8)(v) and v <= render, f"an integer in [8, {render}] (the render size)")
     elif aug == "translate":
         _check(cfg, a + "crop_size", lambda v: _is_int(v) and v >= render, f"an integer >= {render} (the translate canvas)")
-    del crop
     aux = _check(cfg, a + "aux.name", _choice("none", "s2r"), "none, s2r")
     if aux == "s2r":
         if _get(cfg, a + "obs") != "pixels":

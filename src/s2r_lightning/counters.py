@@ -33,3 +33,9 @@ class Counters:
     def load_state_dict(self, state: dict[str, int]) -> None:
         for key in ("env_steps", "policy_steps", "updates", "episodes"):
             setattr(self, key, int(state[key]))
+
+
+def crossed(env_step: int, last: int, every: int) -> bool:
+    """Has `env_step` passed a multiple of `every` since `last` (-1: never)? Periodic callbacks
+    (evaluation, checkpoints) fire once per crossing, whatever the action repeat."""
+    return env_step // every > max(last, 0) // every and env_step != last

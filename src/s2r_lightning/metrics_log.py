@@ -19,7 +19,7 @@ class MetricAccumulator:
         self._counts: dict[str, int] = {}
         self._first_bad: dict[str, torch.Tensor] = {}
 
-    def add(self, metrics: dict[str, torch.Tensor], *, env_step: int) -> None:
+    def add(self, metrics: dict[str, torch.Tensor]) -> None:
         """Accumulate detached scalar tensors (no sync)."""
         for key, value in metrics.items():
             v = value.detach().float()
@@ -40,23 +40,30 @@ class MetricAccumulator:
 
     def check(self) -> None:
         """Raise NonFiniteLossError naming the first loss that went non-finite (one host sync)."""
-        if self._first_bad:
-            names = list(self._first_bad)
-            steps = torch.stack([self._first_bad[n] for n in names]).tolist()
-            for name, step in zip(names, steps, strict=True):
-                if step >= 0:
-                    raise NonFiniteLossError(f"non-finite {name} at env step {step}; run stopped")
+        names = list(self._first_bad)
+        if names:
+            self._raise_if_bad(names, torch.stack([self._first_bad[n] for n in names]).tolist())
+
+    @staticmethod
+    def _raise_if_bad(names: list[str], steps: list[float]) -> None:
+        for name, step in zip(names, steps, strict=True):
+            if step >= 0:
+                raise NonFiniteLossError(f"non-finite {name} at env step {int(step)}; run stopped")
 
     def flush(self) -> dict[str, float] | None:
-        """Return the means since the last flush (one host transfer), or None if empty."""
-        self.check()
+        """Check finiteness and return the means since the last flush, in one host transfer."""
         if not self._sums:
+            self.check()
             return None
-        keys = list(self._sums)
-        values = torch.stack([self._sums[k] / self._counts[k] for k in keys]).tolist()
+        keys, names = list(self._sums), list(self._first_bad)
+        # One transfer for the row and the non-finite watch. Env steps stay exact as float64.
+        parts = [(self._sums[k] / self._counts[k]).double() for k in keys]
+        parts += [self._first_bad[n].double() for n in names]
+        values = torch.stack(parts).tolist()
+        self._raise_if_bad(names, values[len(keys):])
         self._sums.clear()
         self._counts.clear()
-        return dict(zip(keys, values, strict=True))
+        return dict(zip(keys, values[: len(keys)], strict=True))
 
     # A checkpoint carries the partial sums, so a resumed run writes the same rows as one that
     # never stopped (no extra row at the checkpoint step).

@@ -175,7 +175,7 @@ class SACModule(L.LightningModule):
         if batch.obs.device != self.device:
             batch = batch.to(self.device, non_blocking=True)
         metrics = self.update(batch)
-        self.metrics.add(metrics, env_step=self.counters.total_env_steps)
+        self.metrics.add(metrics)
         if self.counters.updates % self.log_every == 0:
             self.flush_metrics()
         return metrics

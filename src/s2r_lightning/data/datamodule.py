@@ -34,6 +34,11 @@ class StreamConfig:
     batch_size: int = 128
 
 
+def rank_sidecar(checkpoint: str | Path, rank: int) -> Path:
+    """Where rank > 0 keeps its env / buffer / RNG state beside a checkpoint."""
+    return Path(f"{checkpoint}.rank{rank}")
+
+
 class ReplayStream(IterableDataset):
     """Yields ReplayBatch objects (already on the buffer's device) until the budget is spent."""
 
@@ -77,7 +82,6 @@ class EnvDataModule(L.LightningDataModule):
         self.collector: Collector | None = None
         self._pending_state: dict[str, Any] | None = None
         self._pending_rng: dict[str, Any] | None = None
-        self.stream: ReplayStream | None = None
 
     def setup(self, stage: str) -> None:
         if self.collector is None:
@@ -95,12 +99,12 @@ class EnvDataModule(L.LightningDataModule):
 
     def train_dataloader(self) -> DataLoader:
         assert self.collector is not None, "setup() builds the collector"
-        self.stream = ReplayStream(self.collector, self.cfg)
-        self.stream.pending_rng = self._pending_rng
+        stream = ReplayStream(self.collector, self.cfg)
+        stream.pending_rng = self._pending_rng
         self._pending_rng = None
         # batch_size=None: the stream yields whole batches; num_workers=0: the env, buffer and
         # policy live in this process (the policy runs on the module's device).
-        return DataLoader(self.stream, batch_size=None, num_workers=0)
+        return DataLoader(stream, batch_size=None, num_workers=0)
 
     # The datamodule's state (this rank's env, buffer, sampler and RNG) is saved in and restored
     # from checkpoints; ranks > 0 keep theirs in a sidecar file (see EnvStepCheckpoint).
@@ -124,7 +128,7 @@ class EnvDataModule(L.LightningDataModule):
         trainer = self.trainer
         if trainer is not None and trainer.global_rank > 0:
             # Lightning hands every rank rank 0's state; this rank's own lies beside the checkpoint.
-            side = Path(f"{trainer.ckpt_path}.rank{trainer.global_rank}")
+            side = rank_sidecar(trainer.ckpt_path, trainer.global_rank)
             if not side.is_file():
                 raise FileNotFoundError(f"resume: rank {trainer.global_rank} state {side} is missing")
             state = torch.load(side, map_location="cpu", weights_only=False)
