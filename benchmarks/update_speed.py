@@ -38,7 +38,16 @@ shared CPU hits every figure alike. Figures are medians over all timed samples o
   = the passes priced at the bare encoder's times (fwd+bwd, or fwd only, scaled by batch / 128),
   per update; encoder_share = encoder_model_ms / ms_per_update.
 
-Goals (reported, not enforced): rad_over_encoder <= 2.2, s2r_over_rad <= 2.5, Lightning within 3 %.
+- ms_per_update_by_precision: {"32-true": ms_per_update, "bf16-mixed": {...}}: the pixel agents
+  built again with trainer.precision=bf16-mixed (encoder-only bf16 autocast, channels_last; see
+  s2r_lightning/precision.py), timed by direct calls in the same rounds, right after their fp32
+  twins. bf16_over_fp32[agent] = bf16 / fp32 ms per update.
+- grad_cosine_bf16_vs_fp32[agent]: one update from the same state (same weights, crops and noise)
+  in both precisions; cosine of the gradients per "<loss>/<parameter group>" (untimed).
+- cpu: the model, the bf16-relevant flags (amx_bf16, avx512_bf16, ...) and oneDNN's bf16 check.
+
+Goals (reported, not enforced): rad_over_encoder <= 2.2, s2r_over_rad <= 2.5, Lightning within 3 %,
+bf16_over_fp32 <= 0.5 for rad and s2r (with AMX), gradient cosine >= 0.99 per group.
 
     python benchmarks/update_speed.py [--quick] [--agents rad,s2r] [--rounds N] [--threads N]
 
@@ -79,7 +88,8 @@ from s2r_lightning.nets.encoder import PixelEncoder
 
 AGENTS = ("state_sac", "pixel_sac", "rad", "s2r")
 BATCH, STATE_DIM, ACTION_DIM, GEMM_N = 128, 24, 6, 2048
-GOALS = {"rad_over_encoder": 2.2, "s2r_over_rad": 2.5, "lightning_overhead": 0.03}
+GOALS = {"rad_over_encoder": 2.2, "s2r_over_rad": 2.5, "lightning_overhead": 0.03,
+         "bf16_over_fp32": 0.5, "grad_cosine": 0.99}
 
 
 @dataclass(frozen=True)
@@ -151,7 +161,7 @@ def make_batch(obs_shape: tuple[int, ...], frame_stack: int, seed: int) -> Repla
     )
 
 
-def build_agent(name: str, cfg: DictConfig, seed: int) -> Agent:
+def build_agent(name: str, cfg: DictConfig, seed: int, precision: str = "32-true") -> Agent:
     frame_stack = int(cfg.env.frame_stack)
     if cfg.agent.obs == "state":
         obs_shape: tuple[int, ...] = (STATE_DIM,)
@@ -167,6 +177,7 @@ def build_agent(name: str, cfg: DictConfig, seed: int) -> Agent:
         aux=aux,
         counters=Counters(),
         log_every=int(cfg.logger.log_every),
+        precision=precision,
     )
     batch = make_batch(obs_shape, frame_stack, seed)
     return Agent(name, cfg, obs_shape, batch, module, make_ema(cfg))
@@ -403,11 +414,44 @@ def _ms(xs: list[float]) -> float:
     return statistics.median(xs) * 1e3
 
 
-def run(names: list[str], plan: Plan, quick: bool, threads: int, seed: int) -> dict[str, Any]:
+def cpu_info() -> dict[str, Any]:
+    """The CPU's model and the flags that decide bf16 speed (AMX / AVX512-BF16 / AVX-512)."""
+    model, flags = "unknown", set()
+    try:
+        for line in open("/proc/cpuinfo"):
+            if line.startswith("model name") and model == "unknown":
+                model = line.split(":", 1)[1].strip()
+            elif line.startswith("flags"):
+                flags = set(line.split(":", 1)[1].split())
+                break
+    except OSError:
+        pass
+    wanted = ("avx2", "avx512f", "avx512_bf16", "amx_bf16", "amx_tile", "amx_int8")
+    return {"model": model, "flags": [f for f in wanted if f in flags],
+            "mkldnn_bf16": bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())}
+
+
+def grad_cosines(name: str, cfg: DictConfig, seed: int) -> dict[str, float]:
+    """One update from the same state in both precisions: cosine per (loss, parameter group)."""
+    from s2r_lightning import precision
+
+    a = build_agent(name, cfg, seed, "32-true")
+    b = build_agent(name, cfg, seed, "bf16-mixed")
+    return precision.gradient_cosines(
+        precision.update_gradients(a.module, a.batch, seed=seed),
+        precision.update_gradients(b.module, b.batch, seed=seed),
+    )
+
+
+def run(names: list[str], plan: Plan, quick: bool, threads: int, seed: int, bf16: bool = True) -> dict[str, Any]:
     load_start = os.getloadavg()[0]
     t_setup = time.perf_counter()
     cfgs = compose_agents(names)
     agents = {n: build_agent(n, cfgs[n], seed) for n in names}
+    # The same agents in bf16-mixed (encoder-only bf16 + channels_last), timed in the same rounds.
+    pixel = [n for n in names if cfgs[n].agent.obs == "pixels"]
+    agents_bf16 = {n: build_agent(n, cfgs[n], seed, "bf16-mixed") for n in pixel} if bf16 else {}
+    direct_bf16: dict[str, list[float]] = {n: [] for n in agents_bf16}
     enc = EncoderBench(seed)
     gemm_s: list[float] = []
     fb_s: list[float] = []
@@ -439,6 +483,10 @@ def run(names: list[str], plan: Plan, quick: bool, threads: int, seed: int) -> d
                 f0 = _minor_faults()
                 direct[n] += _pairs(direct_updates(agent, k))
                 faults[n].append((_minor_faults() - f0) / k)
+            if n in agents_bf16:
+                if r == 0:
+                    direct_updates(agents_bf16[n], 2)  # warm-up (oneDNN bf16 primitives)
+                direct_bf16[n] += _pairs(direct_updates(agents_bf16[n], k))
         print(
             f"round {r + 1}/{plan.rounds} done ({time.perf_counter() - t_start:.1f} s)", flush=True
         )
@@ -452,8 +500,13 @@ def run(names: list[str], plan: Plan, quick: bool, threads: int, seed: int) -> d
         p["encoder_model_ms"] = encoder_model_ms(p["per_2_updates"], fb_ms, fwd_ms)
         p["encoder_share"] = p["encoder_model_ms"] / ms[n]
     lo = {n: lms[n] / ms[n] for n in names}
+    ms_bf16 = {n: _ms(direct_bf16[n]) / 2 for n in agents_bf16}
     result: dict[str, Any] = {
         "ms_per_update": ms,
+        "ms_per_update_by_precision": {"32-true": ms, **({"bf16-mixed": ms_bf16} if ms_bf16 else {})},
+        "bf16_over_fp32": {n: ms_bf16[n] / ms[n] for n in ms_bf16},
+        "grad_cosine_bf16_vs_fp32": {n: grad_cosines(n, cfgs[n], seed) for n in agents_bf16},
+        "cpu": cpu_info(),
         "lightning_ms_per_update": lms,
         "encoder_fwd_bwd_ms": fb_ms,
         "encoder_fwd_ms": fwd_ms,
@@ -489,6 +542,11 @@ def run(names: list[str], plan: Plan, quick: bool, threads: int, seed: int) -> d
     }
     for n, v in lo.items():
         goals[f"lightning_{n}_within_3%"] = abs(v - 1.0) < GOALS["lightning_overhead"]
+    for n in ("rad", "s2r"):
+        if n in result["bf16_over_fp32"]:
+            goals[f"{n}_bf16_over_fp32<=0.5"] = result["bf16_over_fp32"][n] <= GOALS["bf16_over_fp32"]
+    for n, cos in result["grad_cosine_bf16_vs_fp32"].items():
+        goals[f"{n}_grad_cosine>=0.99"] = bool(cos) and min(cos.values()) >= GOALS["grad_cosine"]
     result.update(
         {
             "goals": goals,
@@ -531,6 +589,7 @@ def main() -> None:
         help="torch.set_num_threads (0: leave the machine default)",
     )
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--no-bf16", action="store_true", help="time 32-true only (no bf16-mixed agents)")
     parser.add_argument(
         "--default-malloc",
         action="store_true",
@@ -553,7 +612,7 @@ def main() -> None:
     warnings.filterwarnings("ignore", message=".*does not have many workers.*")
     warnings.filterwarnings("ignore", message=".*dataloader_iter.*")
     warnings.filterwarnings("ignore", message=".*LeafSpec.*")
-    result = run(names, plan, args.quick, args.threads, args.seed)
+    result = run(names, plan, args.quick, args.threads, args.seed, bf16=not args.no_bf16)
     result["malloc_tuned"] = malloc_tuned
     print(json.dumps(result))
 

@@ -92,6 +92,8 @@ class Evaluation(L.Callback):
             "eval/episode_return_std": result["std"],
             "env_step": float(env_step),
         }
+        if hasattr(pl_module, "elapsed_s"):  # training wall time at this evaluation
+            row["perf/elapsed_s"] = pl_module.elapsed_s()
         for logger in pl_module.loggers:
             logger.log_metrics(row, step=env_step)
         if record and frames:
@@ -108,6 +110,11 @@ class Evaluation(L.Callback):
     def _due(self, pl_module: Any) -> bool:
         t = pl_module.counters.total_env_steps
         return crossed(t, self._last_eval_step, self.every)
+
+    def on_train_start(self, trainer: L.Trainer, pl_module: Any) -> None:
+        # RAD evaluates at step 0 too: every curve starts at the untrained policy.
+        if trainer.is_global_zero and pl_module.counters.total_env_steps == 0 and self._last_eval_step < 0:
+            self.evaluate(pl_module)
 
     def on_train_batch_end(self, trainer: L.Trainer, pl_module: Any, outputs: Any, batch: Any, batch_idx: int) -> None:
         if trainer.is_global_zero and self._due(pl_module):

@@ -35,6 +35,7 @@ class TargetEMA(L.Callback):
         self.critic_tau = critic_tau
         self.encoder_tau = encoder_tau
         self.every = every
+        self._last_applied = -1  # the update index last averaged after
 
     def apply(self, module: Any) -> None:
         soft_update(module.critic.q, module.critic_target.q, self.critic_tau)
@@ -44,6 +45,9 @@ class TargetEMA(L.Callback):
                 soft_update(online, target, self.encoder_tau)
 
     def on_train_batch_end(self, trainer: L.Trainer, pl_module: Any, outputs: Any, batch: Any, batch_idx: int) -> None:
-        # `updates` was incremented by the update just made: its index is updates - 1.
-        if (pl_module.counters.updates - 1) % self.every == 0:
+        # `updates` was incremented by the update just made: its index is updates - 1. Lightning
+        # calls this hook once more when the stream ends (with no new update): skip that call.
+        index = pl_module.counters.updates - 1
+        if index != self._last_applied and index % self.every == 0:
+            self._last_applied = index
             self.apply(pl_module)

@@ -56,6 +56,12 @@ def test_task_defaults_follow_the_reference() -> None:
         assert cfg.task.action_repeat == repeat
         assert (cfg.env.image_size, cfg.agent.crop_size, cfg.env.frame_stack, cfg.env.episode_length) == (100, 84, 3, 1000)
     assert compose_cfg(["task=cheetah_run"]).task.critic_lr == pytest.approx(2e-4)
+    from s2r_lightning.build import hyper
+
+    # RAD's cheetah script lowers the actor's learning rate with the critic's; other tasks keep 1e-3
+    cheetah, cup = hyper(compose_cfg(["task=cheetah_run"])), hyper(compose_cfg(["task=cup_catch"]))
+    assert (cheetah.actor_lr, cheetah.critic_lr) == (pytest.approx(2e-4), pytest.approx(2e-4))
+    assert (cup.actor_lr, cup.critic_lr) == (pytest.approx(1e-3), pytest.approx(1e-3))
     assert compose_cfg([]).agent.name == "s2r" and compose_cfg([]).task.name == "cup_catch"
 
 
@@ -72,6 +78,11 @@ def test_task_defaults_follow_the_reference() -> None:
         (["agent.aux.objective=vib"], "agent.aux.objective"),
         (["setting=image", "setting.background.source_dir=/nonexistent/dir"], "setting.background.source_dir"),
         (["agent=state_sac", "setting=video"], "setting"),
+        (["agent=s2r", "agent.augment=identity"], "agent.augment"),
+        (["agent.aux.targets=online"], "agent.aux.targets"),
+        (["trainer.precision=16-mixed"], "trainer.precision"),
+        (["trainer.channels_last=maybe"], "trainer.channels_last"),
+        (["task=cheetah_run", "task.actor_lr=-1"], "task.actor_lr"),
     ],
 )
 def test_validate_names_the_key(overrides: list[str], key: str) -> None:

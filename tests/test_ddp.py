@@ -38,7 +38,7 @@ def test_ddp_two_ranks_train_in_sync_and_resume_exactly(tmp_path: Path) -> None:
     f0, f1 = ckpt["EnvDataModule"]["buffer"]["storage"]["frames"], side["buffer"]["storage"]["frames"]
     assert f0.shape == f1.shape and not torch.equal(f0, f1)
     evals = [float(r["env_step"]) for r in rows(run_a) if r["eval/episode_return"] != ""]
-    assert evals == [160.0, 320.0]
+    assert evals == [0.0, 160.0, 320.0]  # RAD evaluates at step 0 too
 
     run_b = tmp_path / "b"
     proc = subprocess.Popen(cli(run_b), cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,

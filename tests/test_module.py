@@ -41,7 +41,7 @@ def record_routing(m: SACModule) -> dict[str, set[str]]:
     groups = param_groups(m)
     seen: dict[str, set[str]] = {}
 
-    def step(opt, loss, name):
+    def step(opt, loss, name, norm_of=None):
         for p in m.parameters():
             p.grad = None
         loss.backward()
@@ -189,3 +189,35 @@ def test_act_shapes_and_bounds() -> None:
     a = m.act(obs, deterministic=False)
     assert a.shape == (8, 2) and a.abs().max() <= 1.0
     torch.testing.assert_close(m.act(obs[0], deterministic=True), a1)  # deterministic = mean action
+
+
+def test_encoder_gradient_norms_are_logged_per_loss() -> None:
+    m = make_module(aux=True)
+    seen: dict[str, torch.Tensor] = {}
+    step = m._step
+
+    def spy(opt, loss, name, norm_of=None):
+        norm = step(opt, loss, name, norm_of)
+        if norm_of is not None:  # the norm the update reports is that of the grads just computed
+            grads = [p.grad for p in norm_of.parameters() if p.grad is not None]
+            seen[name] = torch.cat([g.flatten() for g in grads]).norm()
+        return norm
+
+    m._step = spy  # type: ignore[method-assign]
+    metrics = m.update(random_batch())
+    torch.testing.assert_close(metrics["train/encoder_grad_norm"], seen["critic_loss"])
+    torch.testing.assert_close(metrics["train/aux_encoder_grad_norm"], seen["aux_loss"])
+    assert metrics["train/encoder_grad_norm"] > 0 and metrics["train/aux_encoder_grad_norm"] > 0
+    state = SACModule(obs_shape=(5,), action_dim=2, hp=SACHyper(hidden_dim=16, augment="identity"))
+    b = random_batch()
+    s = torch.rand(8, 5)
+    out = state.update(type(b)(obs=s, action=b.action, reward=b.reward, next_obs=s, not_done=b.not_done,
+                               discount=b.discount))
+    assert "train/encoder_grad_norm" not in out  # an identity encoder has no gradient
+
+
+def test_multi_view_loss_refuses_identity_augmentation() -> None:
+    hp = SACHyper(hidden_dim=32, crop_size=24, augment="identity")
+    aux = MCEBLoss(feature_dim=50, action_dim=2, hidden_dim=32, latent_dim=16)
+    with pytest.raises(ValueError, match="augment='identity'.*every view would be identical"):
+        SACModule(obs_shape=(9, 24, 24), action_dim=2, hp=hp, aux=aux)

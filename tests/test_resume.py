@@ -17,22 +17,31 @@ from s2r_lightning.compare import first_difference, metric_rows
 ARGS = [*TINY, "agent=s2r", "steps=240", "checkpoint.every=80", "eval.every=80", "trainer.deterministic=true"]
 
 
-def cli(run_dir: Path, *extra: str) -> list[str]:
-    return [sys.executable, "-m", "s2r_lightning.train", *ARGS, f"run_dir={run_dir}", *extra]
+def cli(run_dir: Path, *extra: str, precision: str = "32-true") -> list[str]:
+    return [sys.executable, "-m", "s2r_lightning.train", *ARGS, f"trainer.precision={precision}",
+            f"run_dir={run_dir}", *extra]
 
 
 rows = metric_rows
 
 
-@pytest.fixture(scope="module")
-def reference(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    run_a = tmp_path_factory.mktemp("a") / "run"
-    subprocess.run(cli(run_a), check=True, capture_output=True, timeout=300)
+class Reference(type(Path())):  # type: ignore[misc]
+    """The reference run's directory, carrying the precision it ran in."""
+
+    precision: str = "32-true"
+
+
+@pytest.fixture(scope="module", params=["32-true", "bf16-mixed"])
+def reference(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory) -> Reference:
+    """An uninterrupted run in each precision: exact resume and determinism must hold in both."""
+    run_a = Reference(tmp_path_factory.mktemp("a") / "run")
+    run_a.precision = request.param
+    subprocess.run(cli(run_a, precision=run_a.precision), check=True, capture_output=True, timeout=300)
     return run_a
 
 
-def _interrupt_and_resume(run_b: Path, sig: int, cwd: Path) -> subprocess.CompletedProcess:
-    proc = subprocess.Popen(cli(run_b), cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+def _interrupt_and_resume(run_b: Path, sig: int, cwd: Path, precision: str) -> subprocess.CompletedProcess:
+    proc = subprocess.Popen(cli(run_b, precision=precision), cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     target = run_b / "checkpoints" / "step_000000080.ckpt"
     deadline = time.time() + 240
     while not target.exists() and proc.poll() is None and time.time() < deadline:
@@ -45,13 +54,13 @@ def _interrupt_and_resume(run_b: Path, sig: int, cwd: Path) -> subprocess.Comple
     else:
         assert proc.returncode == 0, err.decode()[-2000:]  # a clean stop after checkpointing
         assert b"stopped by SIGTERM" in out
-    return subprocess.run(cli(run_b, "resume=last"), cwd=cwd, capture_output=True, text=True, timeout=300)
+    return subprocess.run(cli(run_b, "resume=last", precision=precision), cwd=cwd, capture_output=True, text=True, timeout=300)
 
 
 @pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM], ids=["sigkill", "sigterm"])
-def test_killed_run_resumes_bit_exact(reference: Path, tmp_path: Path, sig: int) -> None:
+def test_killed_run_resumes_bit_exact(reference: Reference, tmp_path: Path, sig: int) -> None:
     run_b = tmp_path / "run"
-    done = _interrupt_and_resume(run_b, sig, tmp_path)
+    done = _interrupt_and_resume(run_b, sig, tmp_path, reference.precision)
     assert done.returncode == 0, done.stderr[-3000:]
     # same losses, episode and eval returns row for row; same counters and final parameters
     assert first_difference(reference, run_b) is None
@@ -67,9 +76,9 @@ def test_resume_refuses_another_config(reference: Path, tmp_path: Path) -> None:
     assert "agent.name: 's2r' -> 'rad'" in proc.stderr and "allow_config_change" in proc.stderr
 
 
-def test_same_command_twice_is_deterministic(reference: Path, tmp_path: Path) -> None:
+def test_same_command_twice_is_deterministic(reference: Reference, tmp_path: Path) -> None:
     again = tmp_path / "run"
-    subprocess.run(cli(again), check=True, capture_output=True, timeout=300, env={**os.environ})
+    subprocess.run(cli(again, precision=reference.precision), check=True, capture_output=True, timeout=300, env={**os.environ})
     assert rows(again) == rows(reference)
 
 

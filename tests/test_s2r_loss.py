@@ -22,17 +22,32 @@ B, A, F, L, C, HW = 4, 3, 16, 8, 9, 24  # batch, action, feature, latent, 3x3 st
 BETAS = (0.3, 0.7, 1.1)
 
 
+def _perturb(module: torch.nn.Module, seed: int) -> None:
+    """Move a target network away from its online copy, so that a loss computing the targets
+    with the online networks gives other values than the hand computation."""
+    g = torch.Generator().manual_seed(seed)
+    with torch.no_grad():
+        for p in module.parameters():
+            p.add_(0.3 * torch.randn(p.shape, generator=g) * (p.abs().mean() + 0.05))
+
+
 def encoders() -> tuple[PixelEncoder, PixelEncoder]:
     torch.manual_seed(0)
     enc = PixelEncoder((C, HW, HW), feature_dim=F, num_filters=8)
-    return enc, copy.deepcopy(enc)
+    tgt = copy.deepcopy(enc)
+    _perturb(tgt, 10)
+    return enc, tgt
 
 
 def make_loss(n_views: int = 2, **kw: object) -> MCEBLoss:
     torch.manual_seed(1)
     kw.setdefault("objective", "ceb" if n_views == 1 else "mceb")
     kw.setdefault("beta_init", BETAS[:n_views])
-    return MCEBLoss(feature_dim=F, action_dim=A, latent_dim=L, hidden_dim=32, n_views=n_views, **kw)
+    m = MCEBLoss(feature_dim=F, action_dim=A, latent_dim=L, hidden_dim=32, n_views=n_views, **kw)
+    if m.target_heads is not None and m.target_fusion is not None:
+        _perturb(m.target_heads, 11)
+        _perturb(m.target_fusion, 12)
+    return m
 
 
 def make_batch(n: int, target_next_feat: torch.Tensor | None = None) -> AuxBatch:
@@ -67,8 +82,12 @@ def hand_loss(m: MCEBLoss, batch: AuxBatch, enc, tgt, eps: dict[str, torch.Tenso
         z.append(mu + std * eps["view_eps"][j])
     fmu, fstd = m.fusion(torch.cat(z, -1))
     z_joint = fmu + fstd * eps["joint_eps"]
-    tz = [m.target_heads[j](tgt(batch.next_views[j]))[0] for j in range(n)]
-    tz_joint = m.target_fusion(torch.cat(tz, -1))[0]
+    if m.targets == "encoder":  # paper-literal: z'_j = rho_bar(s'_j), z' = their mean
+        tz = [tgt(batch.next_views[j]) for j in range(n)]
+        tz_joint = sum(tz) / n
+    else:  # EMA heads: z'_j = psi_bar_j(rho_bar(s'_j)) means, z' = f_bar(z'_1..z'_N) mean
+        tz = [m.target_heads[j](tgt(batch.next_views[j]))[0] for j in range(n)]
+        tz_joint = m.target_fusion(torch.cat(tz, -1))[0]
 
     def nll(pred, zin, z_next):
         y = {"both": torch.cat([z_next, r], -1), "latent": z_next, "reward": r}[m.predict]
@@ -97,6 +116,7 @@ def test_gaussian_math_matches_torch_distributions() -> None:
     )
 
 
+@pytest.mark.parametrize("targets", ["encoder", "ema_heads"])
 @pytest.mark.parametrize(
     ("objective", "n_views", "predict", "learn_std"),
     [
@@ -108,9 +128,9 @@ def test_gaussian_math_matches_torch_distributions() -> None:
         ("mceb", 3, "reward", True),
     ],
 )
-def test_loss_equals_hand_computed_eq14(objective, n_views, predict, learn_std) -> None:
+def test_loss_equals_hand_computed_eq14(objective, n_views, predict, learn_std, targets) -> None:
     enc, tgt = encoders()
-    m = make_loss(n_views, objective=objective, predict=predict, learn_predictor_std=learn_std)
+    m = make_loss(n_views, objective=objective, predict=predict, learn_predictor_std=learn_std, targets=targets)
     batch, eps = make_batch(n_views), noise(n_views)
     loss, metrics = m(batch, enc, tgt, **eps)
     torch.testing.assert_close(loss, hand_loss(m, batch, enc, tgt, eps))
@@ -118,10 +138,42 @@ def test_loss_equals_hand_computed_eq14(objective, n_views, predict, learn_std) 
     assert len(m.view_predictors) == (0 if objective == "mib" else n_views)
 
 
-@pytest.mark.parametrize(("predict", "dim"), [("both", L + 1), ("latent", L), ("reward", 1)])
-def test_predict_ablation_models_only_its_targets(predict: str, dim: int) -> None:
+@pytest.mark.parametrize("targets", ["encoder", "ema_heads"])
+def test_targets_come_from_the_target_networks(targets: str) -> None:
+    """A loss that read its targets through the online encoder (or online heads) differs."""
     enc, tgt = encoders()
-    m = make_loss(2, predict=predict)
+    m = make_loss(2, targets=targets)
+    batch, eps = make_batch(2), noise(2)
+    loss = m(batch, enc, tgt, **eps)[0]
+    assert not torch.allclose(loss, m(batch, enc, enc, **eps)[0])  # rho_bar matters
+    if targets == "ema_heads":
+        online_heads = copy.deepcopy(m)
+        online_heads.target_heads.load_state_dict(m.heads.state_dict())
+        online_heads.target_fusion.load_state_dict(m.fusion.state_dict())
+        assert not torch.allclose(loss, online_heads(batch, enc, tgt, **eps)[0])
+    else:  # paper-literal: no target heads exist, nothing but rho_bar is averaged
+        assert m.target_heads is None and m.target_fusion is None and m.ema_pairs() == []
+
+
+def test_target_variance_is_logged() -> None:
+    enc, tgt = encoders()
+    m = make_loss(2)
+    batch, eps = make_batch(2), noise(2)
+    _, metrics = m(batch, enc, tgt, **eps)
+    with torch.no_grad():
+        feats = torch.stack([tgt(batch.next_views[j]) for j in range(2)])
+    torch.testing.assert_close(metrics["train/s2r/view_target_var"], feats.var(1).mean())
+    torch.testing.assert_close(metrics["train/s2r/target_var"], feats.mean(0).var(0).mean())
+
+
+@pytest.mark.parametrize(
+    ("predict", "targets", "dim"),
+    [("both", "encoder", F + 1), ("latent", "encoder", F), ("both", "ema_heads", L + 1),
+     ("latent", "ema_heads", L), ("reward", "encoder", 1)],
+)
+def test_predict_ablation_models_only_its_targets(predict: str, targets: str, dim: int) -> None:
+    enc, tgt = encoders()
+    m = make_loss(2, predict=predict, targets=targets)
     batch, eps = make_batch(2), noise(2)
     for pred in [*m.view_predictors, m.joint_predictor]:
         mean, std = pred(torch.zeros(B, L + A))
@@ -177,7 +229,7 @@ def _record_batch_sizes(module: torch.nn.Module) -> list[int]:
 
 def test_gradient_routing_and_target_feature_reuse() -> None:
     enc, tgt = encoders()  # tgt keeps requires_grad=True: only the loss's no_grad may protect it
-    m = make_loss(3, learn_predictor_std=True)
+    m = make_loss(3, learn_predictor_std=True, targets="ema_heads")
     eps = noise(3)
     reused = make_batch(3)
     with torch.no_grad():  # what the critic step hands over: target features of next view 0
@@ -251,6 +303,8 @@ def test_metrics_are_detached_scalars() -> None:
         "joint_nll_reward",
         "sigma_mean",
         "fused_sigma_mean",
+        "target_var",
+        "view_target_var",
     ):
         assert f"train/s2r/{name}" in metrics
     assert all(v.dim() == 0 and not v.requires_grad for v in metrics.values())
@@ -277,6 +331,7 @@ def test_std_floor() -> None:
         ({"beta_init": -0.1}, "beta_init"),
         ({"min_std": 0.0}, "min_std"),
         ({"latent_dim": 0}, "latent_dim"),
+        ({"targets": "online"}, "targets"),
     ],
 )
 def test_bad_arguments_name_the_field(kwargs: dict, field: str) -> None:

@@ -33,7 +33,7 @@ def test_rad_run_contract(tmp_path: Path) -> None:
     rows = read_rows(run_dir / "metrics.csv")
     assert rows and all(r["env_step"] != "" for r in rows)  # every row carries env_step
     evals = [r for r in rows if r["eval/episode_return"] != ""]
-    assert [float(r["env_step"]) for r in evals] == [80.0, 160.0]
+    assert [float(r["env_step"]) for r in evals] == [0.0, 80.0, 160.0]  # step 0: the untrained policy (RAD)
     assert all(r["eval/episode_return_std"] != "" for r in evals)
     train_eps = [r for r in rows if r["train/episode_return"] != ""]
     assert [float(r["train/episode_length"]) for r in train_eps] == [80.0, 80.0]
@@ -42,7 +42,7 @@ def test_rad_run_contract(tmp_path: Path) -> None:
     assert any(r["train/actor_loss"] != "" and r["train/entropy"] != "" for r in losses)
     assert any(r.get("perf/env_steps_per_s", "") != "" for r in losses)
     videos = sorted(p.name for p in (run_dir / "videos").iterdir())
-    assert videos == ["eval_000000080.mp4", "eval_000000160.mp4"]
+    assert videos == ["eval_000000000.mp4", "eval_000000080.mp4", "eval_000000160.mp4"]
     assert (run_dir / "checkpoints" / "last.ckpt").is_file()
     assert (run_dir / "config.yaml").is_file()
     assert list((run_dir / "tensorboard").glob("events.out.tfevents.*"))
@@ -58,7 +58,7 @@ def test_tensorboard_x_axis_is_env_steps(tmp_path: Path) -> None:
     acc = EventAccumulator(str(run_dir / "tensorboard"))
     acc.Reload()
     steps = [e.step for e in acc.Scalars("eval/episode_return")]
-    assert steps == [80, 120]
+    assert steps == [0, 80, 120]
     assert acc.Scalars("train/episode_return")
 
 
@@ -71,7 +71,7 @@ def test_cli_smoke_each_agent(tmp_path: Path, agent: str) -> None:
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
     rows = read_rows(run_dir / "metrics.csv")
-    assert [float(r["env_step"]) for r in rows if r["eval/episode_return"] != ""] == [80.0, 160.0]
+    assert [float(r["env_step"]) for r in rows if r["eval/episode_return"] != ""] == [0.0, 80.0, 160.0]
     if agent == "s2r":
         assert any(r.get("train/s2r/loss", "") != "" for r in rows)
 
@@ -107,3 +107,14 @@ def test_non_finite_loss_stops_the_run_and_keeps_the_last_checkpoint(tmp_path: P
     last = torch.load(run_dir / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=False)
     assert last["counters"]["env_steps"] == 80  # the checkpoint before the NaN, untouched
     assert all(torch.isfinite(v).all() for v in last["state_dict"].values() if v.is_floating_point())
+
+
+def test_csv_rows_reach_the_disk_as_they_are_logged(tmp_path: Path) -> None:
+    """Steps are env steps (multiples of the action repeat): each row must be on disk at once,
+    not only when (step + 1) % 100 == 0, which an even action repeat never hits."""
+    from s2r_lightning.loggers import RunCSVLogger
+
+    logger = RunCSVLogger(str(tmp_path))
+    for step in (8, 16, 24):
+        logger.log_metrics({"train/critic_loss": 1.0, "env_step": float(step)}, step=step)
+        assert [float(r["env_step"]) for r in read_rows(tmp_path / "metrics.csv")][-1] == step

@@ -11,6 +11,10 @@ aux:
   predict: both              # both (next latent and reward) | latent | reward
   latent_dim: 50             # size of z_j, z and the predicted next latent
   hidden_dim: 256            # width of the psi heads, fusion and predictor MLPs
+  # Latent targets. encoder (paper-literal, Algorithm 1 lines 1 and 15: rho_bar is the only S2R
+  # target network): z'_j = rho_bar(s'_j), z' = mean over views of rho_bar(s'_j). ema_heads
+  # (ablation): z'_j through EMA copies of the psi_j heads, z' through an EMA copy of the fusion.
+  targets: encoder
   learn_predictor_std: false # false: unit-variance Gaussian predictors (-log g = 0.5 MSE + const)
   lr: 1.0e-3                 # Adam learning rate of the S2R optimiser (encoder, heads, fusion, predictors)
   beta1: 0.9                 # Adam beta1 of the S2R optimiser

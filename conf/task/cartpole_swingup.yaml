@@ -2,3 +2,4 @@
 name: cartpole_swingup                 # short task name resolved by s2r_lightning.envs.resolve_task
 action_repeat: 8          # env steps per policy step (reward summed over them)
 critic_lr: null           # per-task critic learning rate override (null: the agent's; RAD used 2e-4 for cheetah)
+actor_lr: null            # per-task actor learning rate override (null: the agent's)

@@ -3,5 +3,11 @@ accelerator: auto            # auto | cpu | gpu
 devices: 1                   # processes / GPUs per node; >1 with strategy=ddp: one env + buffer per rank
 num_nodes: 1                 # nodes (SLURM / torchrun cluster environments)
 strategy: auto               # auto | ddp | ddp_spawn
-precision: 32-true           # numeric precision
+# 32-true | bf16-mixed | auto. bf16-mixed = the ENCODERS' convs and fc in bf16 (fp32 master weights,
+# Adam state, EMA targets, log_alpha, LayerNorm, Q / actor / S2R MLPs, TD targets, every loss and
+# the MCEB KL / log-likelihoods stay fp32: they gain little from bf16 and the TD target moved ~3.5 %
+# when the MLPs ran in it). auto = bf16-mixed where bf16 is native (CPU AMX / AVX512-BF16, CUDA
+# compute capability >= 8), else 32-true. See s2r_lightning/precision.py and docs/benchmarks.md.
+precision: 32-true
+channels_last: null          # NHWC convolutions: null = with bf16-mixed only (faster there; not in fp32) | true | false
 deterministic: false         # true: deterministic kernels (bit-exact reruns on the CPU)

@@ -56,7 +56,7 @@ def hyper(cfg: DictConfig) -> SACHyper:
     return SACHyper(
         feature_dim=a.feature_dim, hidden_dim=a.hidden_dim, num_layers=a.num_layers,
         num_filters=a.num_filters, discount=a.discount, init_temperature=a.init_temperature,
-        actor_lr=a.actor_lr, actor_beta=a.actor_beta,
+        actor_lr=cfg.task.actor_lr or a.actor_lr, actor_beta=a.actor_beta,
         critic_lr=cfg.task.critic_lr or a.critic_lr, critic_beta=a.critic_beta,
         alpha_lr=a.alpha_lr, alpha_beta=a.alpha_beta,
         aux_lr=a.aux.get("lr", 1e-3), aux_beta=a.aux.get("beta1", 0.9),
@@ -75,7 +75,7 @@ def aux_loss(cfg: DictConfig, *, feature_dim: int, action_dim: int) -> AuxLoss |
         feature_dim=feature_dim, action_dim=action_dim, latent_dim=aux.latent_dim,
         hidden_dim=aux.hidden_dim, n_views=aux.n_views, objective=aux.objective,
         predict=aux.predict, beta_init=[s(0) for s in beta_schedules(cfg)],
-        learn_predictor_std=aux.learn_predictor_std,
+        learn_predictor_std=aux.learn_predictor_std, targets=aux.targets,
     )
 
 

@@ -116,6 +116,7 @@ def validate(cfg: DictConfig) -> None:
     _check(cfg, "env.camera_id", lambda v: v is None or _is_int(v), "null or an integer camera id")
     _check(cfg, "task.action_repeat", lambda v: v is None or _int(1)(v), "null or an integer >= 1")
     _check(cfg, "task.critic_lr", lambda v: v is None or _pos_float(v), "null or a float > 0")
+    _check(cfg, "task.actor_lr", lambda v: v is None or _pos_float(v), "null or a float > 0")
     _check(cfg, "replay.capacity", _int(2), "an integer >= 2 (frame slots)")
     _check(cfg, "replay.storage", _choice("auto", "ram", "memmap", "device"), "auto, ram, memmap, device")
     _check(cfg, "replay.n_step", _int(1), "an integer >= 1")
@@ -152,8 +153,11 @@ def validate(cfg: DictConfig) -> None:
         if _get(cfg, a + "obs") != "pixels":
             raise ConfigError("agent.aux.name='s2r' needs agent.obs=pixels; allowed: pixels")
         n = _check(cfg, a + "aux.n_views", lambda v: _is_int(v) and 1 <= v <= 4, "an integer in 1..4")
+        if aug == "identity":
+            raise ConfigError("agent.augment='identity' is invalid with agent.aux.name='s2r': every view would be identical; allowed: crop, translate")
         obj = _check(cfg, a + "aux.objective", _choice("mceb", "ceb", "mib"), "mceb, ceb, mib")
         _check(cfg, a + "aux.predict", _choice("both", "latent", "reward"), "both, latent, reward")
+        _check(cfg, a + "aux.targets", _choice("encoder", "ema_heads"), "encoder, ema_heads")
         if obj == "ceb" and n != 1:
             raise ConfigError(f"agent.aux.n_views={n} is invalid for objective ceb; allowed: 1")
         if obj in ("mceb", "mib") and n < 2:
@@ -174,3 +178,5 @@ def validate(cfg: DictConfig) -> None:
             _check_media_dir(f"setting.background.{k}", _get(cfg, f"setting.background.{k}"), exts)
     _check(cfg, "trainer.devices", lambda v: v == "auto" or _int(1)(v), "auto or an integer >= 1")
     _check(cfg, "trainer.num_nodes", _int(1), "an integer >= 1")
+    _check(cfg, "trainer.precision", _choice("32-true", "bf16-mixed", "auto"), "32-true, bf16-mixed, auto")
+    _check(cfg, "trainer.channels_last", lambda v: v is None or isinstance(v, bool), "null, true, false")

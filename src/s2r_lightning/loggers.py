@@ -43,6 +43,11 @@ class RunCSVLogger(CSVLogger):
     """CSVLogger writing run_dir/metrics.csv, continuing it when the run resumes."""
 
     def __init__(self, save_dir: str, *, keep_until_env_step: int | None = None, **kwargs: Any) -> None:
+        # Flush every row: Lightning's default flushes when (step + 1) % 100 == 0, and our step is
+        # the env step, a multiple of the action repeat: with an even repeat that never happens
+        # and metrics.csv stayed empty until the next checkpoint. Rows are few (one per
+        # log_every updates, episode or evaluation), so writing each costs nothing.
+        kwargs.setdefault("flush_logs_every_n_steps", 1)
         super().__init__(save_dir=save_dir, name="", version="", **kwargs)
         self._keep_until = keep_until_env_step
 

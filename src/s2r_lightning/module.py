@@ -27,7 +27,8 @@ from s2r_lightning.losses.sac import actor_loss, alpha_loss, critic_loss, soft_t
 from s2r_lightning.metrics_log import MetricAccumulator, NonFiniteLossError
 from s2r_lightning.nets.actor import Actor
 from s2r_lightning.nets.critic import Critic
-from s2r_lightning.nets.encoder import IdentityEncoder, PixelEncoder
+from s2r_lightning.nets.encoder import IdentityEncoder, PixelEncoder, set_encoder_precision
+from s2r_lightning.precision import PRECISIONS
 
 
 @dataclass(frozen=True)
@@ -81,8 +82,15 @@ class SACModule(L.LightningModule):
         aux: AuxLoss | None = None,
         counters: Counters | None = None,
         log_every: int = 100,
+        precision: str = "32-true",
+        channels_last: bool | None = None,
     ) -> None:
+        """precision: the resolved policy, `32-true` or `bf16-mixed` (encoder-only bf16, see
+        s2r_lightning.precision). channels_last: NHWC convolutions; None = with bf16 only (on
+        Sapphire Rapids NHWC made bf16 updates 1.25x faster and fp32 ones no faster)."""
         super().__init__()
+        if precision not in PRECISIONS[:2]:
+            raise ValueError(f"precision={precision!r} is invalid; allowed: {', '.join(PRECISIONS[:2])}")
         self.automatic_optimization = False
         self.hp = hp
         self.counters = counters if counters is not None else Counters()
@@ -106,12 +114,20 @@ class SACModule(L.LightningModule):
         )
         self.log_alpha = nn.Parameter(torch.tensor(float(np.log(hp.init_temperature))))
         self.target_entropy = -float(action_dim)
+        if aux is not None and aux.n_views > 1 and self.pixels and hp.augment == "identity":
+            raise ValueError(f"augment='identity' with a {aux.n_views}-view auxiliary loss: every view would be identical; allowed: crop, translate")
         self.aux = aux
+        self.precision = precision
+        # After aux is attached: the policy reaches every encoder (online, target, aux).
+        bf16 = precision == "bf16-mixed"
+        set_encoder_precision(self, bf16=bf16, channels_last=bf16 if channels_last is None else channels_last)
         self.n_views = aux.n_views if aux is not None else 1
         self.log_every = log_every
         self.metrics = MetricAccumulator()
         self._standalone_opts: list[torch.optim.Optimizer] | None = None
         self._last_flush: tuple[float, int, int] | None = None  # (time, env steps, updates)
+        self._elapsed_base = 0.0  # training wall seconds of earlier segments (from the checkpoint)
+        self._segment_start: float | None = None  # perf_counter() when this process's fit began
         self.stop_requested = False  # set by GracefulStop (SIGINT / SIGTERM)
         #: the resolved run config, stored in checkpoints so a resume can say what changed
         self.run_config: dict[str, Any] | None = None
@@ -211,7 +227,9 @@ class SACModule(L.LightningModule):
             )
         q1, q2 = self.critic(obs, batch.action)
         loss, metrics = critic_loss(q1, q2, target)
-        self._step(critic_opt, loss, "critic_loss")
+        enc_norm = self._step(critic_opt, loss, "critic_loss", norm_of=self.critic.encoder)
+        if enc_norm is not None:
+            metrics["train/encoder_grad_norm"] = enc_norm
 
         # --- actor and temperature, every actor_update_freq updates ------------------------
         if self.counters.updates % hp.actor_update_freq == 0:
@@ -236,8 +254,10 @@ class SACModule(L.LightningModule):
                 not_done=batch.not_done, target_next_feat=target_next_feat,
             )
             x_loss, x_metrics = self.aux(aux_batch, self.critic.encoder, self.critic_target.encoder)
-            self._step(aux_opt[0], x_loss, "aux_loss")
+            aux_norm = self._step(aux_opt[0], x_loss, "aux_loss", norm_of=self.critic.encoder)
             metrics.update(x_metrics)
+            if aux_norm is not None:
+                metrics["train/aux_encoder_grad_norm"] = aux_norm
 
         self.counters.updates += 1
         return metrics
@@ -257,14 +277,32 @@ class SACModule(L.LightningModule):
         else:
             loss.backward()
 
-    def _step(self, opt: Any, loss: torch.Tensor, name: str) -> None:
-        """zero_grad -> backward -> step, and remember (on the device) if the loss went non-finite."""
+    def _step(self, opt: Any, loss: torch.Tensor, name: str, norm_of: nn.Module | None = None) -> torch.Tensor | None:
+        """zero_grad -> backward -> step, and remember (on the device) if the loss went non-finite.
+
+        norm_of: a module whose gradient L2 norm from this loss is returned (a device scalar, no
+        sync; None when it has no gradient, e.g. State SAC's identity encoder)."""
         self.metrics.watch(name, loss, env_step=self.counters.total_env_steps)
         opt.zero_grad(set_to_none=True)
         self._backward(loss)
+        norm = None
+        if norm_of is not None:
+            grads = [p.grad for p in norm_of.parameters() if p.grad is not None]
+            if grads:
+                norm = torch.linalg.vector_norm(torch.stack(torch._foreach_norm(grads)))
         opt.step()
+        return norm
 
     # ----------------------------------------------------------------------------- logging
+    def on_train_start(self) -> None:
+        self._segment_start = time.perf_counter()
+
+    def elapsed_s(self) -> float:
+        """Wall seconds of training so far, over every segment of a resumed run (time between a
+        segment's last checkpoint and its interruption is not counted: it was redone)."""
+        now = time.perf_counter()
+        return self._elapsed_base + (now - self._segment_start if self._segment_start is not None else 0.0)
+
     def flush_metrics(self) -> None:
         """Write the averaged metrics since the last flush (one host sync) and check finiteness."""
         row = self.metrics.flush()  # raises NonFiniteLossError naming the loss and env step
@@ -278,6 +316,7 @@ class SACModule(L.LightningModule):
             row["perf/env_steps_per_s"] = (env_step - steps0) / dt
             row["perf/updates_per_s"] = (self.counters.updates - updates0) / dt
         self._last_flush = (now, env_step, self.counters.updates)
+        row["perf/elapsed_s"] = self.elapsed_s()
         row["env_step"] = float(env_step)
         row["updates"] = float(self.counters.updates)
         for logger in self.loggers:
@@ -292,6 +331,7 @@ class SACModule(L.LightningModule):
         checkpoint["counters"] = self.counters.state_dict()
         checkpoint["run_config"] = self.run_config
         checkpoint["metric_sums"] = self.metrics.state_dict()
+        checkpoint["elapsed_s"] = self.elapsed_s()
 
     @torch.no_grad()
     def assert_ranks_in_sync(self) -> None:
@@ -311,6 +351,7 @@ class SACModule(L.LightningModule):
             self.counters.load_state_dict(checkpoint["counters"])
         if "metric_sums" in checkpoint:
             self.metrics.load_state_dict(checkpoint["metric_sums"], self.device)
+        self._elapsed_base = float(checkpoint.get("elapsed_s", 0.0))
 
 
 __all__ = ["SACHyper", "SACModule", "NonFiniteLossError", "frozen"]

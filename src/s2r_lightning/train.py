@@ -126,12 +126,32 @@ def _strategy(t: DictConfig) -> Any:
     return name
 
 
+def _device(t: DictConfig) -> Any:
+    """The device this run's module will live on (what `auto` precision is resolved for)."""
+    import torch
+
+    wants_gpu = str(t.accelerator) in ("auto", "gpu", "cuda")
+    return torch.device("cuda" if wants_gpu and torch.cuda.is_available() else "cpu")
+
+
+def resolved_precision(cfg: DictConfig) -> str:
+    """trainer.precision (`32-true` | `bf16-mixed` | `auto`) resolved for this run's device."""
+    from s2r_lightning import precision
+
+    try:
+        return precision.resolve(str(cfg.trainer.precision), _device(cfg.trainer))
+    except ValueError as err:
+        raise ConfigError(str(err)) from None
+
+
 def _trainer(cfg: DictConfig, callbacks: list[L.Callback], resume_step: int | None) -> L.Trainer:
     t = cfg.trainer
     try:
         return L.Trainer(
             max_epochs=1, accelerator=t.accelerator, devices=t.devices, num_nodes=t.num_nodes,
-            strategy=_strategy(t), precision=t.precision, deterministic=t.deterministic,
+            # Always 32-true for Lightning: the module applies its narrower bf16 policy itself
+            # (encoder only, s2r_lightning.precision); Lightning's plugin would autocast the MLPs.
+            strategy=_strategy(t), precision="32-true", deterministic=t.deterministic,
             logger=_loggers(cfg, resume_step) or False, callbacks=callbacks, enable_checkpointing=False,
             enable_progress_bar=False, enable_model_summary=False, num_sanity_val_steps=0,
             limit_val_batches=0, log_every_n_steps=1, default_root_dir=cfg.run_dir,
@@ -163,7 +183,8 @@ def train(cfg: DictConfig) -> dict[str, Any]:
     hp = build.hyper(cfg)
     aux = build.aux_loss(cfg, feature_dim=int(cfg.agent.feature_dim), action_dim=action_dim)
     module = SACModule(obs_shape=obs_shape, action_dim=action_dim, hp=hp, aux=aux, counters=counters,
-                       log_every=int(cfg.logger.log_every))
+                       log_every=int(cfg.logger.log_every), precision=resolved_precision(cfg),
+                       channels_last=cfg.trainer.channels_last)
     module.run_config = OmegaConf.to_container(cfg, resolve=True)
     stream = StreamConfig(
         budget_env_steps=int(cfg.steps), init_steps=int(cfg.agent.init_steps),

@@ -4,8 +4,19 @@
                 - log g_w(z', r | z, a) )
 
 z_j ~ p(z_j|s_j) = psi_j(rho(s_j)) and z ~ f_theta(z_1..z_N) are reparameterised samples (Eq. 11);
-the targets z'_j = mean psi_bar_j(rho_bar(s'_j)), z' = mean f_bar(z'_1..z'_N) and r carry no
-gradient. psi_bar, f_bar are EMA copies owned here; rho_bar is the SAC module's target encoder.
+the targets z'_j, z' and r carry no gradient. Two readings of the targets (`targets`):
+
+- "encoder" (default, paper-literal): Algorithm 1 initialises rho_bar as the only S2R target
+  network (line 1) and moves only it (line 15), and Sec. 4.3 writes the target as rho_bar(s'_j).
+  So z'_j = rho_bar(s'_j) (the target encoder's F-dim feature), and z' = mean_j rho_bar(s'_j):
+  the paper never defines a target fusion, and the mean over views is the fusion-free
+  counterpart that keeps z' in the same space as the z'_j.
+- "ema_heads" (ablation): z'_j = mean psi_bar_j(rho_bar(s'_j)), z' = mean f_bar(z'_1..z'_N) with
+  EMA copies psi_bar, f_bar of the heads and fusion owned here (moved by tau_rho).
+
+The batch variance of the targets is logged (`target_var*`): the KL pulls psi_j towards N(0, I),
+and with EMA-head targets a collapse of the targets to a constant would make the prediction
+terms trivially small; a variance falling towards 0 shows it.
 
 Ablations (paper Sec. 5.3), constructor arguments only. predict "both" | "latent" | "reward":
 which of [z', r] every predictor models. objective "mceb": Eq. 14, N >= 2. "ceb" (PI-SAC-like):
@@ -31,6 +42,7 @@ from s2r_lightning.nets.s2r import apply_per_view, fuse, fusion_net, predictor_n
 
 _HALF_LOG_2PI = 0.5 * math.log(2.0 * math.pi)
 OBJECTIVES = ("mceb", "ceb", "mib")
+TARGETS = ("encoder", "ema_heads")
 PREDICTS = ("both", "latent", "reward")
 MAX_VIEWS = 4
 
@@ -76,6 +88,8 @@ class MCEBTerms:
     kl: torch.Tensor  # (N, B)
     std: torch.Tensor  # (N, B, L) of p(z_j | s_j)
     fused_std: torch.Tensor  # (B, L) of p(z | z_1..z_N)
+    target: torch.Tensor | None  # (B, T) joint latent target z' (None: predict="reward")
+    view_targets: torch.Tensor | None  # (N, B, T) view latent targets z'_j
     view_nll: torch.Tensor | None  # (N, B): -log g_wj(y_j | z_j, a)
     joint_nll: torch.Tensor  # (B,): -log g_w(y | z, a)
     view_nll_parts: dict[str, torch.Tensor]
@@ -90,7 +104,9 @@ def _beta_values(values: float | Sequence[float], n: int, name: str) -> list[flo
 
 
 class MCEBLoss(AuxLoss):
-    """The S2R auxiliary loss. Owns psi_j, f_theta, g_wj, g_w and the EMA targets psi_bar, f_bar.
+    """The S2R auxiliary loss. Owns psi_j, f_theta, g_wj, g_w (and, for targets="ema_heads",
+    the EMA targets psi_bar, f_bar). With targets="encoder" the latent targets are F-dim
+    (the encoder's feature size), else latent_dim.
 
     `learn_predictor_std` (default False, unit std): see `nets.s2r.predictor_net` for why.
     """
@@ -110,13 +126,16 @@ class MCEBLoss(AuxLoss):
         beta_init: float | Sequence[float] = DEFAULT_BETA_START,
         learn_predictor_std: bool = False,
         min_std: float = 1e-4,
+        targets: str = "encoder",
     ) -> None:
         super().__init__()
         dims = {"feature_dim": feature_dim, "action_dim": action_dim, "latent_dim": latent_dim}
         for name, dim in {**dims, "hidden_dim": hidden_dim}.items():
             if dim < 1:
                 raise ValueError(f"{name}: must be >= 1, got {dim}")
-        choices = {"objective": (objective, OBJECTIVES), "predict": (predict, PREDICTS)}
+        choices = {
+            "objective": (objective, OBJECTIVES), "predict": (predict, PREDICTS), "targets": (targets, TARGETS),
+        }
         for name, (value, allowed) in choices.items():
             if value not in allowed:
                 raise ValueError(f"{name}: must be one of {allowed}, got {value!r}")
@@ -127,8 +146,9 @@ class MCEBLoss(AuxLoss):
             raise ValueError(f"min_std: must be > 0, got {min_std}")
         beta = _beta_values(beta_init, n_views, "beta_init")
         self.n_views, self.objective, self.predict = n_views, objective, predict
-        self.latent_dim = latent_dim
-        target_dim = (latent_dim if predict != "reward" else 0) + (1 if predict != "latent" else 0)
+        self.latent_dim, self.targets = latent_dim, targets
+        z_target_dim = feature_dim if targets == "encoder" else latent_dim
+        target_dim = (z_target_dim if predict != "reward" else 0) + (1 if predict != "latent" else 0)
         self.heads = nn.ModuleList(
             view_head(feature_dim, latent_dim, hidden_dim=hidden_dim, min_std=min_std)
             for _ in range(n_views)
@@ -142,9 +162,13 @@ class MCEBLoss(AuxLoss):
             for _ in range(0 if objective == "mib" else n_views)
         )
         self.joint_predictor = predictor_net(latent_dim, action_dim, target_dim, **pred_kw)
-        # EMA targets psi_bar, f_bar: moved only by TargetEMA (tau_rho), never by gradients.
-        self.target_heads = copy.deepcopy(self.heads).requires_grad_(False)
-        self.target_fusion = copy.deepcopy(self.fusion).requires_grad_(False)
+        # EMA targets psi_bar, f_bar (ablation only): moved only by TargetEMA (tau_rho), never by
+        # gradients. The paper-literal targets need none: rho_bar is the SAC module's.
+        self.target_heads: nn.ModuleList | None = None
+        self.target_fusion: nn.Module | None = None
+        if targets == "ema_heads":
+            self.target_heads = copy.deepcopy(self.heads).requires_grad_(False)
+            self.target_fusion = copy.deepcopy(self.fusion).requires_grad_(False)
         self.beta: torch.Tensor
         self.register_buffer("beta", torch.tensor(beta, dtype=torch.float32))
 
@@ -161,6 +185,8 @@ class MCEBLoss(AuxLoss):
             self.beta[j].fill_(v)
 
     def ema_pairs(self) -> list[tuple[nn.Module, nn.Module]]:
+        if self.target_heads is None or self.target_fusion is None:
+            return []
         return [(self.heads, self.target_heads), (self.fusion, self.target_fusion)]
 
     def forward(  # type: ignore[override]
@@ -219,6 +245,8 @@ class MCEBLoss(AuxLoss):
             kl=gaussian_kl_std_normal(mu, std),
             std=std,
             fused_std=fused_std,
+            target=z_next_joint,
+            view_targets=None if z_next_joint is None else z_next,  # type: ignore[arg-type]
             view_nll=sum(parts.values()) if parts else None,  # type: ignore[arg-type]
             joint_nll=sum(joint_parts.values()),  # type: ignore[arg-type]
             view_nll_parts=parts,
@@ -228,7 +256,8 @@ class MCEBLoss(AuxLoss):
     def _targets(
         self, batch: AuxBatch, target_encoder: nn.Module
     ) -> tuple[torch.Tensor, torch.Tensor]:
-        """z'_j = mean psi_bar_j(rho_bar(s'_j)) (N, B, L) and z' = mean f_bar(z'_1..z'_N) (B, L)."""
+        """(z'_j (N, B, T), z' (B, T)). "encoder": z'_j = rho_bar(s'_j), z' = mean_j z'_j (T = F).
+        "ema_heads": z'_j = mean psi_bar_j(rho_bar(s'_j)), z' = mean f_bar(z'_1..z'_N) (T = L)."""
         n, b = self.n_views, batch.action.shape[0]
         if batch.target_next_feat is None:
             feats = target_encoder(batch.next_views.flatten(0, 1)).unflatten(0, (n, b))
@@ -239,6 +268,8 @@ class MCEBLoss(AuxLoss):
             if n > 1:
                 rest = target_encoder(batch.next_views[1:].flatten(0, 1)).unflatten(0, (n - 1, b))
                 feats = torch.cat([feats, rest])
+        if self.target_heads is None or self.target_fusion is None:
+            return feats, feats.mean(0)
         z_next = apply_per_view(self.target_heads, feats)[0]
         return z_next, fuse(self.target_fusion, z_next)[0]
 
@@ -266,6 +297,10 @@ class MCEBLoss(AuxLoss):
                 p + "fused_sigma_mean": terms.fused_std.mean(),
             }
             m.update({p + f"joint_nll_{k}": v.mean() for k, v in terms.joint_nll_parts.items()})
+            if terms.target is not None and terms.view_targets is not None:
+                # Batch variance per target dim, averaged: ~0 means the targets collapsed.
+                m[p + "target_var"] = terms.target.var(0).mean()
+                m[p + "view_target_var"] = terms.view_targets.var(1).mean()
             # beta is cloned: set_beta writes the buffer in place before the bulk log reads it.
             per_view = {"kl": terms.kl.mean(1), "beta": self.beta.clone()}
             if terms.view_nll is not None:

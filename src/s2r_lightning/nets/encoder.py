@@ -10,6 +10,7 @@ import torch
 from torch import nn
 
 from s2r_lightning.nets.init import weight_init
+from s2r_lightning.precision import encoder_autocast
 
 
 def conv_out_size(size: int, num_layers: int) -> int:
@@ -25,7 +26,10 @@ def conv_out_size(size: int, num_layers: int) -> int:
 class ConvTrunk(nn.Module):
     """RAD's conv stack: 3x3 convs, 32 filters, strides 2,1,1,1, ReLU. Input uint8 or float.
 
-    forward: (B, C, H, W) uint8 in [0, 255] -> (B, num_filters * h * w) float32.
+    forward: (B, C, H, W) uint8 in [0, 255] -> (B, num_filters * h * w), float32, or bf16 when
+    `compute_dtype` is bf16 (set by `set_encoder_precision`; weights stay fp32 masters).
+    `channels_last`: the input (and the weights, once set) in NHWC, oneDNN's / cuDNN's native
+    layout for convolutions; the flattened output keeps the NCHW order the fc was built for.
     """
 
     def __init__(self, in_channels: int, image_size: int, *, num_layers: int = 4, num_filters: int = 32) -> None:
@@ -35,11 +39,17 @@ class ConvTrunk(nn.Module):
             layers += [nn.Conv2d(num_filters, num_filters, 3, stride=1), nn.ReLU()]
         self.net = nn.Sequential(*layers)
         self.out_dim = num_filters * conv_out_size(image_size, num_layers) ** 2
+        self.compute_dtype: torch.dtype | None = None
+        self.channels_last = False
         self.apply(weight_init)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        x = obs.float() / 255.0
-        return self.net(x).flatten(1)
+        with encoder_autocast(obs.device, self.compute_dtype):
+            # /255 in fp32 (exact for uint8); autocast casts it for the first conv.
+            x = obs.float() / 255.0
+            if self.channels_last:
+                x = x.contiguous(memory_format=torch.channels_last)
+            return self.net(x).flatten(1)
 
 
 class FeatureHead(nn.Module):
@@ -50,10 +60,15 @@ class FeatureHead(nn.Module):
         self.fc = nn.Linear(in_dim, feature_dim)
         self.ln = nn.LayerNorm(feature_dim)
         self.feature_dim = feature_dim
+        self.compute_dtype: torch.dtype | None = None
         self.apply(weight_init)
 
     def forward(self, h: torch.Tensor) -> torch.Tensor:
-        return self.ln(self.fc(h))
+        """(B, in_dim) -> (B, feature_dim) float32: the fc may run in bf16, the LayerNorm never
+        (its mean / variance over 50 features are what every downstream MLP sees)."""
+        with encoder_autocast(h.device, self.compute_dtype):
+            y = self.fc(h)
+        return self.ln(y.float())
 
 
 class PixelEncoder(nn.Module):
@@ -83,6 +98,21 @@ class PixelEncoder(nn.Module):
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         return self.head(self.convs(obs))
+
+
+def set_encoder_precision(root: nn.Module, *, bf16: bool, channels_last: bool) -> None:
+    """Apply the precision policy to every ConvTrunk / FeatureHead under `root` (online, tied
+    actor head, target, aux encoders alike). channels_last also re-lays the conv weights."""
+    dtype = torch.bfloat16 if bf16 else None
+    for m in root.modules():
+        if isinstance(m, ConvTrunk):
+            m.compute_dtype, m.channels_last = dtype, channels_last
+            fmt = torch.channels_last if channels_last else torch.contiguous_format
+            for conv in m.net:
+                if isinstance(conv, nn.Conv2d):
+                    conv.weight.data = conv.weight.data.contiguous(memory_format=fmt)
+        elif isinstance(m, FeatureHead):
+            m.compute_dtype = dtype
 
 
 class IdentityEncoder(nn.Module):
