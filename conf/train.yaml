@@ -15,7 +15,7 @@ defaults:
 seed: 1                      # run seed: networks, env task randomness (+rank offset), buffer sampler
 steps: 100000                # training budget in ENV steps, summed over all ranks (DMControl-100k)
 run_dir: runs/${task.name}/${agent.name}/${setting.name}/seed_${seed}  # everything the run writes
-resume: null                 # null: new run (refused if run_dir holds one) | last | a checkpoint path
+resume: null                 # null: new run (refused if run_dir holds checkpoints) | last | auto (newest loadable checkpoint, else afresh: for requeues) | a checkpoint path
 allow_config_change: false   # resume even if the checkpoint's task/agent/shapes differ (dangerous)
 
 env:

@@ -129,9 +129,10 @@ def test_cfg_job_prints_resolved_config_without_running(tmp_path: Path) -> None:
 
 def test_existing_run_dir_is_refused(tmp_path: Path) -> None:
     run_dir = tmp_path / "run"
-    run_dir.mkdir()
+    (run_dir / "checkpoints").mkdir(parents=True)
     (run_dir / "config.yaml").write_text("seed: 1\n")
+    (run_dir / "checkpoints" / "step_000000080.ckpt").write_bytes(b"x")
     proc = run_cli(f"run_dir={run_dir}", "logger.progress=false", cwd=tmp_path)
     assert proc.returncode == 2
-    assert "already holds a run" in proc.stderr and "resume=last" in proc.stderr
+    assert "already holds a run" in proc.stderr and "resume=last" in proc.stderr and "resume=auto" in proc.stderr
     assert (run_dir / "config.yaml").read_text() == "seed: 1\n"  # untouched

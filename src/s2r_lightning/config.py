@@ -109,7 +109,7 @@ def validate(cfg: DictConfig) -> None:
     _check(cfg, "seed", _int(0), "an integer >= 0")
     _check(cfg, "steps", _int(1), "an integer number of env steps >= 1")
     _check(cfg, "run_dir", lambda v: isinstance(v, str) and v != "", "a directory path")
-    _check(cfg, "resume", lambda v: v is None or isinstance(v, str), "null, last, or a checkpoint path")
+    _check(cfg, "resume", lambda v: v is None or (isinstance(v, str) and v != ""), "null, last, auto, or a checkpoint path")
     _check(cfg, "env.image_size", _int(16), "an integer >= 16 (pixels)")
     _check(cfg, "env.frame_stack", _int(1), "an integer >= 1")
     _check(cfg, "env.episode_length", _int(1), "an integer >= 1 (env steps)")

@@ -17,7 +17,7 @@ import lightning as L
 import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
-from s2r_lightning import build
+from s2r_lightning import build, rundir
 from s2r_lightning.callbacks import (
     EnvStepCheckpoint,
     EnvStepProgress,
@@ -34,6 +34,10 @@ from s2r_lightning.metrics_log import NonFiniteLossError
 from s2r_lightning.module import SACModule
 
 
+#: run-directory locks held by this process (released by the kernel when it exits)
+_LOCKS: list[rundir.RunDirLock] = []
+
+
 def _process_rank() -> int:
     """This process's global rank from the launcher's environment (0 when not distributed)."""
     from lightning.fabric.utilities.rank_zero import rank_zero_only
@@ -41,22 +45,14 @@ def _process_rank() -> int:
     return int(getattr(rank_zero_only, "rank", 0) or 0)
 
 
-def _check_run_dir(cfg: DictConfig) -> Path | None:
-    """Refuse to start over an existing run; return the checkpoint to resume from, if any."""
-    run_dir = Path(cfg.run_dir)
-    ckpt_dir = run_dir / "checkpoints"
+def _start(cfg: DictConfig) -> rundir.Start:
+    """Which checkpoint this run continues from (read-only; rank > 0 follows rank 0)."""
     if cfg.resume is None and _process_rank() > 0:
-        return None  # a DDP worker re-launched by rank 0, which has checked and created run_dir
-    if cfg.resume is None:
-        if (run_dir / "config.yaml").exists() or any(ckpt_dir.glob("*.ckpt")):
-            raise ConfigError(
-                f"run_dir={str(run_dir)!r} already holds a run; allowed: resume=last to continue it, or a new run_dir"
-            )
-        return None
-    path = ckpt_dir / "last.ckpt" if cfg.resume == "last" else Path(str(cfg.resume))
-    if not path.is_file():
-        raise ConfigError(f"resume={cfg.resume!r}: no checkpoint at {str(path)!r}; allowed: last or an existing .ckpt path")
-    return path
+        return rundir.Start(None)  # a DDP worker re-launched by rank 0, which has checked run_dir
+    try:
+        return rundir.decide_start(Path(cfg.run_dir), None if cfg.resume is None else str(cfg.resume))
+    except rundir.RunDirError as err:
+        raise ConfigError(str(err)) from None
 
 
 #: config sections a resumed run must share with its checkpoint (the rest may change: budget,
@@ -172,7 +168,8 @@ def train(cfg: DictConfig) -> dict[str, Any]:
         from absl import logging as absl_logging  # dm_control's backend banner
 
         absl_logging.set_verbosity(absl_logging.WARNING)
-    ckpt_path = _check_run_dir(cfg)
+    start = _start(cfg)
+    ckpt_path = start.checkpoint
     resume_step = _resume_state(cfg, ckpt_path) if ckpt_path is not None else None
     L.seed_everything(int(cfg.seed), workers=False, verbose=False)
     # Built before the run directory exists: a bad task or background source leaves nothing behind.
@@ -216,8 +213,24 @@ def train(cfg: DictConfig) -> dict[str, Any]:
 
     # Only now, with everything built and checked, does the run touch the disk.
     run_dir.mkdir(parents=True, exist_ok=True)
-    if ckpt_path is None and _process_rank() == 0:
-        (run_dir / "config.yaml").write_text(build.resolved_yaml(cfg))
+    if _process_rank() == 0:
+        lock = rundir.RunDirLock(run_dir)
+        try:
+            lock.acquire()  # held until this process ends (the kernel drops it even on kill -9)
+        except rundir.RunDirError as err:
+            raise ConfigError(str(err)) from None
+        _LOCKS.append(lock)
+        if _start(cfg) != start:  # decided before the lock: another process changed run_dir since
+            raise ConfigError(f"run_dir={str(run_dir)!r} changed while this run was starting; allowed: start it again")
+        orphans = rundir.clean_orphans(run_dir / "checkpoints")
+        if orphans:
+            print(f"note: removed {len(orphans)} temporary file(s) a killed checkpoint write left behind", flush=True)
+        if start.notice:
+            print(f"note: {start.notice}", flush=True)
+        if start.abandon:
+            rundir.abandon_outputs(run_dir)
+        if ckpt_path is None:
+            (run_dir / "config.yaml").write_text(build.resolved_yaml(cfg))
     with warnings.catch_warnings():
         # An env-interaction stream lives in the main process by design (num_workers=0).
         warnings.filterwarnings("ignore", message=".*does not have many workers.*")

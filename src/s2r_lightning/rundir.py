@@ -1,0 +1,165 @@
+"""The run directory's life: one owner at a time, which checkpoint a start continues from.
+
+- `RunDirLock`: an exclusive `flock` on `run_dir/.lock`, held for the life of the process and
+  released by the kernel when it dies (kill -9, OOM): a second launch is refused naming the
+  owner's pid, and no stale lock can ever block a requeue.
+- `loadable(path)`: is this file an s2r-lightning checkpoint that loads (not empty, truncated,
+  garbage or some other torch file)?
+- `decide_start(run_dir, resume)`: which checkpoint to continue from (or none), or a one-line
+  refusal; `resume=auto` continues from the newest loadable checkpoint and otherwise starts
+  afresh, so a cluster requeue always makes progress.
+- `clean_orphans(dir)`: temporary checkpoint files a killed write left behind.
+"""
+
+from __future__ import annotations
+
+import errno
+import fcntl
+import os
+import shutil
+from dataclasses import dataclass
+from pathlib import Path
+
+LOCK_NAME = ".lock"
+#: what a run writes into its directory (besides the lock and checkpoints)
+RUN_OUTPUTS = ("config.yaml", "metrics.csv", "tensorboard", "videos", "replay")
+ABANDONED = "abandoned_start"
+
+
+class RunDirError(ValueError):
+    """A run directory cannot be used as asked (one line, names the path and what is allowed)."""
+
+
+class RunDirLock:
+    """Exclusive lock on `run_dir/.lock` (the file holds the owner's pid). Not re-entrant."""
+
+    def __init__(self, run_dir: Path) -> None:
+        self.path = Path(run_dir) / LOCK_NAME
+        self._fd: int | None = None
+
+    def acquire(self) -> None:
+        fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError as err:
+            os.close(fd)
+            if err.errno not in (errno.EWOULDBLOCK, errno.EACCES):
+                raise
+            owner = self.path.read_text().strip() or "unknown"
+            raise RunDirError(
+                f"run_dir={str(self.path.parent)!r} is in use by another process (pid {owner}); "
+                "allowed: wait for it to end, stop it, or use another run_dir"
+            ) from None
+        os.ftruncate(fd, 0)
+        os.write(fd, f"{os.getpid()}\n".encode())
+        self._fd = fd
+
+    def release(self) -> None:
+        if self._fd is not None:
+            os.close(self._fd)  # closing the descriptor drops the flock
+            self._fd = None
+
+
+def loadable(path: Path) -> bool:
+    """True iff `path` loads as a checkpoint of this project (mmap: no full read of the replay)."""
+    import pickle
+    import zipfile
+
+    import torch
+
+    if not path.is_file() or path.stat().st_size == 0:
+        return False
+    try:
+        ckpt = torch.load(path, map_location="cpu", weights_only=False, mmap=True)
+    except (RuntimeError, EOFError, OSError, ValueError, pickle.UnpicklingError, zipfile.BadZipFile,
+            AttributeError, ImportError):
+        # not a torch file, truncated (torch's zip reader raises RuntimeError), or another
+        # project's pickled objects that do not import here
+        return False
+    return isinstance(ckpt, dict) and "counters" in ckpt and "run_config" in ckpt and "state_dict" in ckpt
+
+
+def checkpoints_newest_first(ckpt_dir: Path) -> list[Path]:
+    """last.ckpt, then step_*.ckpt from the newest env step down."""
+    steps = sorted(ckpt_dir.glob("step_*.ckpt"), reverse=True)
+    last = ckpt_dir / "last.ckpt"
+    return ([last] if last.exists() else []) + steps
+
+
+def newest_loadable(ckpt_dir: Path) -> Path | None:
+    return next((p for p in checkpoints_newest_first(ckpt_dir) if loadable(p)), None)
+
+
+@dataclass(frozen=True)
+class Start:
+    """How a run starts: from `checkpoint` (None: afresh); `notice` is printed as one line."""
+
+    checkpoint: Path | None
+    notice: str | None = None
+    abandon: bool = False  # move an earlier attempt's outputs aside before starting afresh
+
+
+def _holds_outputs(run_dir: Path) -> bool:
+    return any((run_dir / name).exists() for name in RUN_OUTPUTS)
+
+
+def decide_start(run_dir: Path, resume: str | None) -> Start:
+    """resume: None (a new run), "last", "auto", or a checkpoint path. Read-only."""
+    ckpt_dir = run_dir / "checkpoints"
+    existing = checkpoints_newest_first(ckpt_dir) if ckpt_dir.is_dir() else []
+    if resume is None:
+        if existing:
+            raise RunDirError(
+                f"run_dir={str(run_dir)!r} already holds a run with checkpoints; allowed: resume=last or "
+                "resume=auto to continue it, or a new run_dir"
+            )
+        if _holds_outputs(run_dir):
+            return Start(None, f"run_dir={str(run_dir)!r} holds an earlier start that never reached a checkpoint: "
+                         f"its outputs are moved to {ABANDONED}/ and the run starts afresh", abandon=True)
+        return Start(None)
+    if resume == "auto":
+        found = newest_loadable(ckpt_dir) if existing else None
+        if found is not None:
+            skipped = [p.name for p in existing[: existing.index(found)]]
+            note = f" ({', '.join(skipped)} did not load)" if skipped else ""
+            return Start(found, f"resume=auto: continuing from {found}{note}")
+        note = " (none of its checkpoints loads)" if existing else ""
+        return Start(None, f"resume=auto: no checkpoint in {str(ckpt_dir)!r}{note}; starting afresh",
+                     abandon=_holds_outputs(run_dir))
+    if resume == "last":
+        last = ckpt_dir / "last.ckpt"
+        if loadable(last):
+            return Start(last)
+        other = newest_loadable(ckpt_dir) if existing else None
+        what = "is not a loadable checkpoint" if last.exists() else "does not exist"
+        hint = f"the newest loadable one is {str(other)!r} (or use resume=auto)" if other else "resume=auto starts afresh"
+        raise RunDirError(f"resume=last: {str(last)!r} {what}; allowed: {hint}")
+    path = Path(resume)
+    if not path.is_file():
+        raise RunDirError(f"resume={resume!r}: no file there; allowed: last, auto or an existing .ckpt path")
+    if not loadable(path):
+        raise RunDirError(f"not a checkpoint: {path}; allowed: a checkpoint written by s2r-lightning, last or auto")
+    return Start(path)
+
+
+def abandon_outputs(run_dir: Path) -> None:
+    """Move an earlier, never-checkpointed attempt's outputs to run_dir/abandoned_start/ (the
+    previous abandoned attempt there is replaced): nothing of it is deleted outright."""
+    dest = run_dir / ABANDONED
+    if dest.exists():
+        shutil.rmtree(dest)
+    dest.mkdir()
+    for name in RUN_OUTPUTS:
+        src = run_dir / name
+        if src.exists():
+            src.rename(dest / name)
+
+
+def clean_orphans(ckpt_dir: Path) -> list[Path]:
+    """Delete `*.tmp` files a killed checkpoint write left in `ckpt_dir`; return them."""
+    if not ckpt_dir.is_dir():
+        return []
+    orphans = sorted(p for p in ckpt_dir.iterdir() if p.name.endswith(".tmp") or ".tmp." in p.name)
+    for p in orphans:
+        p.unlink()
+    return orphans
