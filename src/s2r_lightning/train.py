@@ -33,7 +33,6 @@ from s2r_lightning.data.datamodule import EnvDataModule, StreamConfig
 from s2r_lightning.metrics_log import NonFiniteLossError
 from s2r_lightning.module import SACModule
 
-
 #: run-directory locks held by this process (released by the kernel when it exits)
 _LOCKS: list[rundir.RunDirLock] = []
 
