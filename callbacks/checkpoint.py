@@ -2,7 +2,11 @@
 
 Lightning's ModelCheckpoint counts optimiser steps (several per update under manual
 optimisation), so the cadence here comes from the project's env-step counter. Every write goes
-to a temporary file that is renamed into place: a crash mid-write never corrupts `last.ckpt`.
+to a temporary file *in the checkpoint directory* (same filesystem: the rename is atomic, and
+nothing passes through $TMPDIR or a second in-memory copy, as Lightning's default writer does)
+that is renamed into place: a crash mid-write never corrupts `last.ckpt`. A full disk stops the
+run with the path and the space needed, the temporary file removed and the last good
+checkpoint in place (`RunDirCheckpointIO`, `save_atomic`).
 Under DDP rank 0 writes the checkpoint and every other rank r writes its own env / buffer / RNG
 state beside it (`<name>.rank<r>`): each rank resumes its own stream.
 """
@@ -15,9 +19,69 @@ from typing import Any
 
 import lightning as L
 import torch
+from lightning.pytorch.plugins.io import TorchCheckpointIO
 
 from s2r_lightning.counters import crossed
 from s2r_lightning.data.datamodule import rank_sidecar
+from s2r_lightning.errors import ResourceError, free_bytes, gib
+
+
+def _payload_bytes(obj: Any) -> int:
+    """Bytes of the tensors and arrays in a (nested) checkpoint dict: what a write needs."""
+    import numpy as np
+
+    if isinstance(obj, torch.Tensor):
+        return obj.numel() * obj.element_size()
+    if isinstance(obj, np.ndarray):
+        return obj.nbytes
+    if isinstance(obj, dict):
+        return sum(_payload_bytes(v) for v in obj.values())
+    if isinstance(obj, list | tuple):
+        return sum(_payload_bytes(v) for v in obj)
+    return 0
+
+
+def write_file(obj: Any, path: Path) -> None:
+    """torch.save to `path` and fsync it (the one place checkpoint bytes are written)."""
+    with open(path, "wb") as f:
+        torch.save(obj, f)
+        f.flush()
+        os.fsync(f.fileno())
+
+
+def save_atomic(obj: Any, path: Path, *, last_good: Path | None = None) -> None:
+    """Write `obj` to `path` through `path.tmp` in the same directory, then rename.
+
+    On ENOSPC / EDQUOT: the temporary file is removed and ResourceError names the path, the
+    bytes needed and free, and the last good checkpoint (untouched)."""
+    import errno
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    try:
+        write_file(obj, tmp)
+    except OSError as err:
+        tmp.unlink(missing_ok=True)
+        if err.errno not in (errno.ENOSPC, errno.EDQUOT):
+            raise
+        kept = f"the last good checkpoint {last_good} is untouched" if last_good and last_good.exists() else "no earlier checkpoint exists"
+        raise ResourceError(
+            f"no space left writing checkpoint {path}: it needs about {gib(_payload_bytes(obj))}, "
+            f"{gib(free_bytes(str(path.parent)))} free there; {kept}"
+        ) from None
+    os.replace(tmp, path)
+
+
+class RunDirCheckpointIO(TorchCheckpointIO):
+    """Lightning's checkpoint writer, replaced: `save_atomic` straight into the target directory."""
+
+    def __init__(self, last_good: Path | None = None) -> None:
+        super().__init__()
+        self.last_good = last_good
+
+    def save_checkpoint(self, checkpoint: dict[str, Any], path: Any, storage_options: Any | None = None) -> None:
+        save_atomic(checkpoint, Path(path), last_good=self.last_good)
 
 
 def _atomic_link(src: Path, dst: Path) -> None:
@@ -65,16 +129,12 @@ class EnvStepCheckpoint(L.Callback):
         if trainer.world_size > 1:
             pl_module.assert_ranks_in_sync()
         if trainer.global_rank > 0:
-            self.directory.mkdir(parents=True, exist_ok=True)
             side = rank_sidecar(final, trainer.global_rank)
-            tmp = side.with_name(side.name + ".tmp")
-            torch.save(trainer.datamodule.state_dict(), tmp)
-            os.replace(tmp, side)
+            save_atomic(trainer.datamodule.state_dict(), side, last_good=rank_sidecar(self.last_path, trainer.global_rank))
             _atomic_link(side, rank_sidecar(self.last_path, trainer.global_rank))
-        tmp = final.with_name(final.name + ".tmp")
-        trainer.save_checkpoint(tmp, weights_only=False)  # rank 0 writes; a barrier inside
+        # rank 0 writes (RunDirCheckpointIO: through final.tmp, renamed); a barrier inside
+        trainer.save_checkpoint(final, weights_only=False)
         if trainer.is_global_zero:
-            os.replace(tmp, final)
             _atomic_link(final, self.last_path)
             self._prune()
         trainer.strategy.barrier("s2r_checkpoint")

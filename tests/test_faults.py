@@ -138,3 +138,72 @@ def test_orphaned_temporary_files_are_cleaned_at_start(finished: Path, tmp_path:
     assert "removed 1 temporary file" in proc.stdout
     assert not orphan.exists()
     assert not list((run_dir / "checkpoints").glob("*.tmp"))
+
+
+# ------------------------------------------------------------------ 5. checkpoints and the disk
+def test_checkpoints_never_pass_through_tmpdir(tmp_path: Path) -> None:
+    run_dir = tmp_path / "run"
+    env = {**os.environ, "TMPDIR": str(tmp_path / "no_such_tmpdir")}  # any use of it would fail
+    proc = subprocess.run([sys.executable, "-m", "s2r_lightning.train", *ARGS, "eval.video=false", f"run_dir={run_dir}"],
+                          cwd=tmp_path, capture_output=True, text=True, timeout=300, env=env)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert rundir.loadable(run_dir / "checkpoints" / "last.ckpt")
+
+
+def test_a_full_disk_at_a_checkpoint_stops_with_the_path_and_keeps_the_last_good_one(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import errno
+
+    from cfg import compose_cfg
+
+    import s2r_lightning.callbacks.checkpoint as ck
+    from s2r_lightning.errors import ResourceError
+    from s2r_lightning.train import train
+
+    real, calls = ck.write_file, []
+
+    def fill_disk(obj, path):
+        calls.append(path)
+        if len(calls) == 2:  # the second checkpoint: write half, then the disk is full
+            path.write_bytes(b"partial")
+            raise OSError(errno.ENOSPC, "No space left on device")
+        real(obj, path)
+
+    monkeypatch.setattr(ck, "write_file", fill_disk)
+    run_dir = tmp_path / "run"
+    with pytest.raises(ResourceError, match=r"no space left writing checkpoint .*step_000000160\.ckpt: it needs about") as err:
+        train(compose_cfg([*ARGS, f"run_dir={run_dir}"]))
+    assert "last good checkpoint" in str(err.value) and "untouched" in str(err.value)
+    ckpts = run_dir / "checkpoints"
+    assert sorted(p.name for p in ckpts.iterdir()) == ["last.ckpt", "step_000000080.ckpt"]  # no temporary left
+    assert torch.load(ckpts / "last.ckpt", weights_only=False, map_location="cpu")["counters"]["env_steps"] == 80
+
+
+# ------------------------------------------------------------------ 6. the memmap replay and the disk
+def test_memmap_replay_reserves_its_blocks_up_front(tmp_path: Path) -> None:
+    from s2r_lightning.data.storage import make_storage
+
+    st = make_storage("memmap", capacity=500, frame_shape=(3, 32, 32), action_dim=2, frame_dtype=__import__("numpy").uint8,
+                      device=torch.device("cpu"), directory=tmp_path)
+    frames = tmp_path / "frames.npy"
+    assert frames.stat().st_blocks * 512 >= frames.stat().st_size  # not sparse: every block allocated
+    del st
+
+
+def test_memmap_replay_on_a_full_disk_is_a_clear_error(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import errno
+
+    import numpy as np
+
+    from s2r_lightning.data.storage import make_storage
+    from s2r_lightning.errors import ResourceError
+
+    def full(fd, offset, length):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(os, "posix_fallocate", full)
+    with pytest.raises(ResourceError, match=r"replay.storage=memmap: no space for .*frames\.npy .* needed.*replay.capacity"):
+        make_storage("memmap", capacity=500, frame_shape=(3, 32, 32), action_dim=2, frame_dtype=np.uint8,
+                     device=torch.device("cpu"), directory=tmp_path)
+    assert not (tmp_path / "frames.npy").exists()

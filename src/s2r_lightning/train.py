@@ -26,10 +26,12 @@ from s2r_lightning.callbacks import (
     TargetEMA,
     TrainEpisodeLogger,
 )
+from s2r_lightning.callbacks.checkpoint import RunDirCheckpointIO
 from s2r_lightning.config import CONF_DIR, ConfigError, preprocess_argv, validate
 from s2r_lightning.counters import Counters
 from s2r_lightning.cpu_alloc import keep_freed_memory
 from s2r_lightning.data.datamodule import EnvDataModule, StreamConfig
+from s2r_lightning.errors import ResourceError
 from s2r_lightning.metrics_log import NonFiniteLossError
 from s2r_lightning.module import SACModule
 
@@ -148,6 +150,7 @@ def _trainer(cfg: DictConfig, callbacks: list[L.Callback], resume_step: int | No
             # (encoder only, s2r_lightning.precision); Lightning's plugin would autocast the MLPs.
             strategy=_strategy(t), precision="32-true", deterministic=t.deterministic,
             logger=_loggers(cfg, resume_step) or False, callbacks=callbacks, enable_checkpointing=False,
+            plugins=[RunDirCheckpointIO(last_good=Path(cfg.run_dir) / "checkpoints" / "last.ckpt")],
             enable_progress_bar=False, enable_model_summary=False, num_sanity_val_steps=0,
             limit_val_batches=0, log_every_n_steps=1, default_root_dir=cfg.run_dir,
         )
@@ -252,8 +255,12 @@ def _hydra_entry() -> None:
             print(f"error: {err}", file=sys.stderr)
             raise SystemExit(2) from None
         except NonFiniteLossError as err:  # the last good checkpoint is left as it was
-            print(f"error: {err}; the last good checkpoint is {Path(cfg.run_dir) / 'checkpoints' / 'last.ckpt'}",
-                  file=sys.stderr)
+            last = Path(cfg.run_dir) / "checkpoints" / "last.ckpt"
+            kept = f"the last good checkpoint is {last}" if last.exists() else "no checkpoint was written before it"
+            print(f"error: {err}; {kept}", file=sys.stderr)
+            raise SystemExit(1) from None
+        except ResourceError as err:  # disk full: named path, space needed, what is intact
+            print(f"error: {err}", file=sys.stderr)
             raise SystemExit(1) from None
 
     _main()

@@ -145,6 +145,7 @@ class MemmapStorage(SlotStorage):
                 )
             return arr
         arr = np.lib.format.open_memmap(path, mode="w+", dtype=dtype, shape=shape)
+        _reserve(path)  # before the first write: a full disk is an error now, not a SIGBUS later
         if fill:
             arr[:] = fill
         return arr
@@ -152,6 +153,34 @@ class MemmapStorage(SlotStorage):
     def flush(self) -> None:
         for arr in self._maps:
             arr.flush()
+
+
+def _reserve(path: Path) -> None:
+    """Allocate every block of `path` (a new memmap is a sparse file). On a full disk, a write
+    into a hole of a mapped file kills the process with SIGBUS; posix_fallocate fails instead."""
+    import errno
+    import os
+
+    from s2r_lightning.errors import ResourceError, free_bytes, gib
+
+    size = path.stat().st_size
+    fd = os.open(path, os.O_RDWR)
+    try:
+        os.posix_fallocate(fd, 0, size)
+    except OSError as err:
+        if err.errno not in (errno.ENOSPC, errno.EDQUOT):
+            raise
+        free = free_bytes(str(path.parent))
+        os.close(fd)
+        fd = -1
+        path.unlink()
+        raise ResourceError(
+            f"replay.storage=memmap: no space for {path} ({gib(size)} needed, {gib(free)} free); "
+            "allowed: free disk space, a smaller replay.capacity, or replay.storage=ram"
+        ) from None
+    finally:
+        if fd >= 0:
+            os.close(fd)
 
 
 class DeviceStorage(SlotStorage):
