@@ -113,6 +113,8 @@ class Evaluation(L.Callback):
 
     def on_train_start(self, trainer: L.Trainer, pl_module: Any) -> None:
         # RAD evaluates at step 0 too: every curve starts at the untrained policy.
+        if pl_module.stop_requested:  # a signal arrived during setup: stop without evaluating
+            return
         if trainer.is_global_zero and pl_module.counters.total_env_steps == 0 and self._last_eval_step < 0:
             self.evaluate(pl_module)
 

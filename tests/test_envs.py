@@ -208,10 +208,23 @@ def test_extra_suite_task_by_name() -> None:
     assert step.obs.shape == (9, SIZE, SIZE) and not step.last
 
 
-def test_gl_backend_respects_explicit_setting(monkeypatch) -> None:
+def test_gl_backend_probes_an_explicit_setting_once(monkeypatch) -> None:
     monkeypatch.setenv("MUJOCO_GL", "osmesa")
-    monkeypatch.setattr(rendering, "_probe", lambda backend: pytest.fail("must not probe"))
+    monkeypatch.delenv(rendering._CHECKED, raising=False)
+    tried = []
+    monkeypatch.setattr(rendering, "_probe", lambda backend: tried.append(backend))
     assert rendering.ensure_gl_backend() == "osmesa"
+    assert rendering.ensure_gl_backend() == "osmesa"  # checked once per process tree
+    assert tried == ["osmesa"] and rendering.os.environ[rendering._CHECKED] == "osmesa"
+
+
+@pytest.mark.parametrize("value", ["glfw", "nonsense"])
+def test_an_explicit_backend_that_cannot_render_is_refused_in_one_line(monkeypatch, value: str) -> None:
+    monkeypatch.setenv("MUJOCO_GL", value)
+    monkeypatch.delenv(rendering._CHECKED, raising=False)
+    with pytest.raises(rendering.GLBackendError, match=f"MUJOCO_GL='{value}' cannot render here .*allowed: egl, osmesa") as err:
+        rendering.ensure_gl_backend()  # the real probe: neither renders headless here
+    assert "\n" not in str(err.value)
 
 
 def test_gl_backend_falls_back_and_caches_choice(monkeypatch) -> None:

@@ -155,9 +155,9 @@ def test_a_full_disk_at_a_checkpoint_stops_with_the_path_and_keeps_the_last_good
 ) -> None:
     import errno
 
+    import s2r_lightning.callbacks.checkpoint as ck
     from cfg import compose_cfg
 
-    import s2r_lightning.callbacks.checkpoint as ck
     from s2r_lightning.errors import ResourceError
     from s2r_lightning.train import train
 
@@ -207,3 +207,58 @@ def test_memmap_replay_on_a_full_disk_is_a_clear_error(tmp_path: Path, monkeypat
         make_storage("memmap", capacity=500, frame_shape=(3, 32, 32), action_dim=2, frame_dtype=np.uint8,
                      device=torch.device("cpu"), directory=tmp_path)
     assert not (tmp_path / "frames.npy").exists()
+
+
+# ------------------------------------------------------------------ 8. a damaged metrics.csv
+def test_resume_truncates_a_damaged_metrics_tail(finished: Path, tmp_path: Path) -> None:
+    run_dir = _copy_run(finished, tmp_path / "run")
+    # resume from step 80: the rows after it, and the damage a killed writer left, go
+    (run_dir / "checkpoints" / "last.ckpt").unlink()
+    os.link(run_dir / "checkpoints" / "step_000000080.ckpt", run_dir / "checkpoints" / "last.ckpt")
+    (run_dir / "checkpoints" / "step_000000160.ckpt").unlink()
+    metrics = run_dir / "metrics.csv"
+    good = metrics.read_bytes()
+    metrics.write_bytes(good + b"160.0,1.2,\x00\x00\x00garbage\n3,4")
+    proc = cli(run_dir, "resume=last", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    from s2r_lightning.compare import metric_rows
+
+    assert metric_rows(run_dir) == metric_rows(finished)  # the same rows as the uninterrupted run
+
+
+def test_read_vouched_rows_stops_at_the_first_damaged_row(tmp_path: Path) -> None:
+    from s2r_lightning.loggers import read_vouched_rows
+
+    path = tmp_path / "m.csv"
+    path.write_bytes(b"env_step,loss\n8,1.0\n16,2.0\n24,3.0\n32,\xff\xfe\n40,5.0\n")
+    keys, rows = read_vouched_rows(str(path), 100)
+    assert keys == ["env_step", "loss"] and [r["env_step"] for r in rows] == ["8", "16", "24"]
+    assert [r["env_step"] for r in read_vouched_rows(str(path), 16)[1]] == ["8", "16"]
+    path.write_bytes(b"\x00\x00\x00")
+    assert read_vouched_rows(str(path), 100) == ([], [])
+
+
+# ------------------------------------------------------------------ 9. signals
+def test_a_sigterm_before_training_starts_stops_cleanly_and_leaves_a_usable_directory(tmp_path: Path) -> None:
+    import signal
+    import time
+
+    run_dir = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "s2r_lightning.train", *ARGS, f"run_dir={run_dir}"],
+                            cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 120
+    while not (run_dir / "config.yaml").exists() and proc.poll() is None and time.time() < deadline:
+        time.sleep(0.01)
+    proc.send_signal(signal.SIGTERM)  # just after config.yaml appeared
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 0, err[-2000:]
+    assert "stopped by SIGTERM" in out
+    again = cli(run_dir, "resume=auto", cwd=tmp_path)  # the requeue makes progress
+    assert again.returncode == 0, again.stderr[-2000:]
+    assert rundir.loadable(run_dir / "checkpoints" / "last.ckpt")
+
+
+def test_budget_not_a_multiple_of_the_action_repeat_is_said(tmp_path: Path) -> None:
+    proc = cli(tmp_path / "run", "task=cartpole_swingup", "steps=100", "eval.every=1000", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "steps=100 is not a multiple of the action repeat (8): the run stops at 96 env steps" in proc.stdout

@@ -40,20 +40,34 @@ def reference(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathF
     return run_a
 
 
-def _interrupt_and_resume(run_b: Path, sig: int, cwd: Path, precision: str) -> subprocess.CompletedProcess:
+def _interrupt(run_b: Path, sig: int, cwd: Path, precision: str) -> tuple[int, str, str]:
+    """Start a run, send `sig` once its first periodic checkpoint exists; (exit code, out, err)."""
     proc = subprocess.Popen(cli(run_b, precision=precision), cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     target = run_b / "checkpoints" / "step_000000080.ckpt"
     deadline = time.time() + 240
     while not target.exists() and proc.poll() is None and time.time() < deadline:
-        time.sleep(0.05)
+        time.sleep(0.02)
     assert target.exists(), "no periodic checkpoint was written"
     proc.send_signal(sig)
     out, err = proc.communicate(timeout=120)
-    if sig == signal.SIGKILL:
-        assert proc.returncode == -signal.SIGKILL
+    return proc.returncode, out.decode(), err.decode()
+
+
+def _interrupt_and_resume(run_b: Path, sig: int, cwd: Path, precision: str) -> subprocess.CompletedProcess:
+    for attempt in range(3):
+        # On a loaded machine the rest of this tiny run can finish before the signal lands (exit
+        # 0, no stop message): that attempt tests nothing, so try again in a fresh directory.
+        run = run_b.with_name(f"{run_b.name}_{attempt}")
+        code, out, err = _interrupt(run, sig, cwd, precision)
+        if sig == signal.SIGKILL:
+            assert code == -signal.SIGKILL
+            break
+        assert code == 0, err[-2000:]  # a clean stop after checkpointing
+        if "stopped by SIGTERM" in out:
+            break
     else:
-        assert proc.returncode == 0, err.decode()[-2000:]  # a clean stop after checkpointing
-        assert b"stopped by SIGTERM" in out
+        pytest.fail("SIGTERM landed after the end of training in 3 attempts")
+    run.rename(run_b)
     return subprocess.run(cli(run_b, "resume=last", precision=precision), cwd=cwd, capture_output=True, text=True, timeout=300)
 
 

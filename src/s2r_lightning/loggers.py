@@ -15,6 +15,33 @@ from lightning.pytorch.loggers import CSVLogger
 from lightning.pytorch.loggers.csv_logs import ExperimentWriter
 
 
+def read_vouched_rows(path: str, keep_until: int) -> tuple[list[str], list[dict[str, str]]]:
+    """The header and the rows of `path` up to env step `keep_until`, stopping at the first
+    damaged row: a killed writer can leave a partial line, NUL bytes (a crash before the page
+    reached the disk) or garbage. Those rows come after the checkpoint's env step anyway."""
+    with open(path, "rb") as f:
+        text = f.read().decode("utf-8", errors="replace")
+    lines = text.split("\n")
+    header = next(csv.reader([lines[0].replace("\0", "")]), []) if lines and lines[0] else []
+    if "env_step" not in header:
+        return [], []  # not even the header survived: the resumed run writes a new file
+    rows = []
+    for line in lines[1:]:
+        if not line or "\0" in line or "\ufffd" in line:
+            break
+        fields = next(csv.reader([line]), [])
+        if len(fields) != len(header):
+            break
+        row = dict(zip(header, fields, strict=True))
+        try:
+            step = float(row["env_step"])
+        except ValueError:
+            break
+        if step <= keep_until:
+            rows.append(row)
+    return header, rows
+
+
 class _ContinuingWriter(ExperimentWriter):
     def __init__(self, log_dir: str, keep_until_env_step: int | None) -> None:
         self._keep_until = keep_until_env_step
@@ -26,10 +53,7 @@ class _ContinuingWriter(ExperimentWriter):
         if self._keep_until is None:  # a new run: train.py refuses to reuse a run directory
             os.remove(self.metrics_file_path)
             return
-        with open(self.metrics_file_path, newline="") as f:
-            reader = csv.DictReader(f)
-            keys = list(reader.fieldnames or [])
-            rows = [r for r in reader if r.get("env_step") and float(r["env_step"]) <= self._keep_until]
+        keys, rows = read_vouched_rows(self.metrics_file_path, self._keep_until)
         tmp = self.metrics_file_path + ".tmp"
         with open(tmp, "w", newline="") as f:
             writer = csv.DictWriter(f, fieldnames=keys)

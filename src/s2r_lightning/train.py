@@ -27,10 +27,12 @@ from s2r_lightning.callbacks import (
     TrainEpisodeLogger,
 )
 from s2r_lightning.callbacks.checkpoint import RunDirCheckpointIO
+from s2r_lightning.callbacks.graceful_stop import EarlySignals
 from s2r_lightning.config import CONF_DIR, ConfigError, preprocess_argv, validate
 from s2r_lightning.counters import Counters
 from s2r_lightning.cpu_alloc import keep_freed_memory
 from s2r_lightning.data.datamodule import EnvDataModule, StreamConfig
+from s2r_lightning.envs.rendering import GLBackendError
 from s2r_lightning.errors import ResourceError
 from s2r_lightning.metrics_log import NonFiniteLossError
 from s2r_lightning.module import SACModule
@@ -161,6 +163,15 @@ def _trainer(cfg: DictConfig, callbacks: list[L.Callback], resume_step: int | No
 
 def train(cfg: DictConfig) -> dict[str, Any]:
     """Run (or resume) one training run; return its final counters and evaluation history."""
+    early = EarlySignals()
+    early.install()  # before anything is written: a SIGTERM from here on stops cleanly
+    try:
+        return _train(cfg, early)
+    finally:
+        early.restore()
+
+
+def _train(cfg: DictConfig, early: EarlySignals) -> dict[str, Any]:
     validate(cfg)
     keep_freed_memory()  # CPU updates re-mapped their activations every step (see cpu_alloc.py)
     if not cfg.logger.progress:  # quiet mode (CI): no Lightning banners either
@@ -176,6 +187,10 @@ def train(cfg: DictConfig) -> dict[str, Any]:
     L.seed_everything(int(cfg.seed), workers=False, verbose=False)
     # Built before the run directory exists: a bad task or background source leaves nothing behind.
     first_env = build.make_env(cfg, seed=int(cfg.seed), split="train")
+    repeat = int(first_env.action_repeat)
+    if int(cfg.steps) % repeat and _process_rank() == 0:
+        print(f"note: steps={cfg.steps} is not a multiple of the action repeat ({repeat}): the run stops at "
+              f"{int(cfg.steps) // repeat * repeat} env steps", flush=True)
     obs_shape = tuple(first_env.observation_shape)
     action_dim = int(np.prod(first_env.action_shape))
     counters = Counters()
@@ -210,7 +225,7 @@ def train(cfg: DictConfig) -> dict[str, Any]:
     beta = build.beta_callback(cfg)
     if beta is not None:
         callbacks.append(beta)
-    callbacks += [evaluation, checkpoint, GracefulStop(checkpoint)]
+    callbacks += [evaluation, checkpoint, GracefulStop(checkpoint, early)]
     trainer = _trainer(cfg, callbacks, resume_step)
 
     # Only now, with everything built and checked, does the run touch the disk.
@@ -251,7 +266,7 @@ def _hydra_entry() -> None:
     def _main(cfg: DictConfig) -> None:
         try:
             train(cfg)
-        except ConfigError as err:  # inside Hydra's job: report as one line, exit 2
+        except (ConfigError, GLBackendError) as err:  # inside Hydra's job: report as one line, exit 2
             print(f"error: {err}", file=sys.stderr)
             raise SystemExit(2) from None
         except NonFiniteLossError as err:  # the last good checkpoint is left as it was

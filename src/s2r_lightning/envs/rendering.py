@@ -52,25 +52,44 @@ def _check_not_bound_yet(backend: str) -> None:
     render = sys.modules.get("dm_control._render")
     bound = getattr(render, "BACKEND", None)
     if render is not None and bound != backend:
-        raise RuntimeError(
+        raise GLBackendError(
             f"dm_control was imported before ensure_gl_backend() and bound the GL backend "
             f"{bound!r}, not {backend!r}: call ensure_gl_backend() before importing dm_control "
             f"or mujoco, or set MUJOCO_GL={backend} in the environment"
         )
 
 
+class GLBackendError(RuntimeError):
+    """No usable headless GL backend (one line: what was tried and what is allowed)."""
+
+
+#: set in os.environ once a backend rendered in a probe: child processes skip the probe
+_CHECKED = "S2R_LIGHTNING_GL_CHECKED"
+
+
 def ensure_gl_backend() -> str:
     """Choose the headless GL backend once per process tree and return its name.
 
-    An explicit MUJOCO_GL is respected as is. Otherwise EGL, then OSMesa, is probed in a child
-    process; the winner goes into os.environ (MUJOCO_GL and PYOPENGL_PLATFORM) so that later
-    imports in this process and every child process use it without probing again.
+    An explicit MUJOCO_GL is probed like the automatic choice (a glfw without a display, or a
+    typo, is refused here, not as a traceback deep in the first render). Otherwise EGL, then
+    OSMesa, is probed in a child process; the winner goes into os.environ (MUJOCO_GL and
+    PYOPENGL_PLATFORM) so that later imports in this process and every child process use it
+    without probing again.
 
     Raises:
-        RuntimeError: no candidate can render, or dm_control already bound another backend.
+        GLBackendError: the chosen backend or every candidate fails to render, or dm_control
+            already bound another backend.
     """
     chosen = os.environ.get("MUJOCO_GL", "").strip()
     if chosen:
+        if os.environ.get(_CHECKED) != chosen:
+            reason = _probe(chosen)
+            if reason is not None:
+                raise GLBackendError(
+                    f"MUJOCO_GL={chosen!r} cannot render here ({reason}); allowed: "
+                    f"{', '.join(GL_CANDIDATES)} where installed, or unset MUJOCO_GL to pick one automatically"
+                )
+            os.environ[_CHECKED] = chosen
         if chosen in GL_CANDIDATES:
             os.environ.setdefault("PYOPENGL_PLATFORM", chosen)
         return chosen
@@ -81,9 +100,10 @@ def ensure_gl_backend() -> str:
             _check_not_bound_yet(backend)
             os.environ["MUJOCO_GL"] = backend
             os.environ["PYOPENGL_PLATFORM"] = backend
+            os.environ[_CHECKED] = backend
             return backend
         failures.append(f"{backend}: {reason}")
-    raise RuntimeError(
+    raise GLBackendError(
         "no headless OpenGL backend works (tried " + "; ".join(failures) + "): install EGL "
         "(apt-get install libegl1 libgl1) or OSMesa (apt-get install libosmesa6), "
         "or set MUJOCO_GL to a backend that works here"
