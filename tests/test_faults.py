@@ -262,3 +262,112 @@ def test_budget_not_a_multiple_of_the_action_repeat_is_said(tmp_path: Path) -> N
     proc = cli(tmp_path / "run", "task=cartpole_swingup", "steps=100", "eval.every=1000", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert "steps=100 is not a multiple of the action repeat (8): the run stops at 96 env steps" in proc.stdout
+
+
+# ------------------------------------------------------------------ 3. every value checked up front
+@pytest.mark.parametrize(
+    ("overrides", "key"),
+    [
+        (["agent.actor_lr=inf"], "agent.actor_lr"),
+        (["agent.critic_lr=nan"], "agent.critic_lr"),
+        (["agent.aux.lr=inf"], "agent.aux.lr"),
+        (["seed=4294967295"], "seed"),
+        (["seed=4294900000"], "seed"),  # + eval.seed_offset 100000 overflows
+        (["replay.capacity=3"], "replay.capacity"),
+        (["agent.crop_size=8", "env.image_size=16"], "agent.num_layers"),
+        (["agent.log_std_min=2", "agent.log_std_max=-10"], "agent.log_std_max"),
+        (["task=cartpole_swingup", "env.episode_length=4"], "env.episode_length"),
+        (["agent.aux.latent_dim=0"], "agent.aux.latent_dim"),
+        (["agent.aux.beta.start=inf"], "agent.aux.beta.start"),
+        (["agent.aux.beta.per_view=[{start:1e-4,end:1e-2}]"], "agent.aux.beta.per_view"),
+        (["agent.aux.learn_predictor_std=maybe"], "agent.aux.learn_predictor_std"),
+        (["eval.video=1"], "eval.video"),
+        (["trainer.deterministic=yes"], "trainer.deterministic"),
+        (["agent.share_next_crop=0"], "agent.share_next_crop"),
+        (["task.name={a:1}"], "task.name"),
+        (["logger.progress_every_s=0"], "logger.progress_every_s"),
+    ],
+)
+def test_bad_values_are_refused_before_anything_runs(overrides: list[str], key: str) -> None:
+    from cfg import compose_cfg
+
+    from s2r_lightning.config import ConfigError, validate
+
+    with pytest.raises(ConfigError, match=key.replace(".", r"\.")) as err:
+        validate(compose_cfg(overrides))
+    assert "\n" not in str(err.value) and "allowed" in str(err.value)
+
+
+@pytest.mark.parametrize(
+    ("args", "must_name"),
+    [
+        (["task.name={a:1}"], "task.name"),
+        (["env.camera_id=7"], "env.camera_id"),
+        (["agent.actor_lr=inf"], "agent.actor_lr"),
+    ],
+)
+def test_cli_bad_values_exit_2_with_one_line_and_write_nothing(tmp_path: Path, args: list[str], must_name: str) -> None:
+    run_dir = tmp_path / "run"
+    proc = subprocess.run([sys.executable, "-m", "s2r_lightning.train", *ARGS, *args, f"run_dir={run_dir}"],
+                          cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 2, proc.stderr[-2000:]
+    (line,) = errors(proc)
+    assert must_name in line and "Traceback" not in proc.stderr
+    assert not run_dir.exists()
+
+
+# ------------------------------------------------------------------ 4. background files decoded at setup
+def _media_dir(tmp_path: Path, kind: str, bad: bytes | None) -> Path:
+    import imageio.v3 as iio
+    import numpy as np
+
+    d = tmp_path / kind
+    d.mkdir(parents=True)
+    frame = (np.arange(32 * 32 * 3) % 251).astype(np.uint8).reshape(32, 32, 3)
+    if kind == "image":
+        iio.imwrite(d / "a.png", frame)
+        if bad is not None:
+            (d / "b.png").write_bytes(bad)
+    else:
+        iio.imwrite(d / "a.gif", np.stack([frame, frame[::-1]]))
+        if bad is not None:
+            (d / "b.mp4").write_bytes(bad)
+    return d
+
+
+@pytest.mark.parametrize("kind", ["image", "video"])
+@pytest.mark.parametrize("bad", [b"", b"\x89PNG\r\n\x1a\n truncated", b"not media at all"], ids=["empty", "truncated", "garbage"])
+@pytest.mark.parametrize("split", ["source_dir", "eval_source_dir"])
+def test_a_bad_background_file_is_named_before_the_run_starts(tmp_path: Path, kind: str, bad: bytes, split: str) -> None:
+    from cfg import compose_cfg
+
+    from s2r_lightning import build
+
+    good, broken = _media_dir(tmp_path / "g", kind, None), _media_dir(tmp_path / "b", kind, bad)
+    dirs = {"source_dir": good, "eval_source_dir": good, split: broken}
+    cfg = compose_cfg([f"setting={kind}", *(f"setting.background.{k}={v}" for k, v in dirs.items())])
+    with pytest.raises(ValueError, match=rf"setting\.background\.{split}: cannot (decode image|open video) .*b\.(png|mp4)") as err:
+        build.verify_backgrounds(cfg)
+    assert "pyav" not in str(err.value) and "\n" not in str(err.value)
+    build.verify_backgrounds(compose_cfg([f"setting={kind}", f"setting.background.source_dir={good}"]))  # good ones pass
+
+
+def test_cli_refuses_a_corrupt_background_and_creates_no_run_dir(tmp_path: Path) -> None:
+    broken = _media_dir(tmp_path, "image", b"garbage")
+    run_dir = tmp_path / "run"
+    proc = cli(run_dir, "setting=image", f"setting.background.source_dir={broken}", cwd=tmp_path)
+    assert proc.returncode == 2
+    (line,) = errors(proc)
+    assert "b.png" in line and not run_dir.exists()
+
+
+# ------------------------------------------------------------------ 10. MUJOCO_GL
+def test_cli_refuses_a_gl_backend_that_cannot_render(tmp_path: Path) -> None:
+    run_dir = tmp_path / "run"
+    env = {k: v for k, v in os.environ.items() if k not in ("PYOPENGL_PLATFORM", "S2R_LIGHTNING_GL_CHECKED")}
+    env["MUJOCO_GL"] = "glfw"  # no display here
+    proc = subprocess.run([sys.executable, "-m", "s2r_lightning.train", *ARGS, f"run_dir={run_dir}"],
+                          cwd=tmp_path, capture_output=True, text=True, timeout=300, env=env)
+    assert proc.returncode == 2, proc.stderr[-2000:]
+    (line,) = errors(proc)
+    assert "MUJOCO_GL='glfw' cannot render here" in line and not run_dir.exists()

@@ -27,17 +27,34 @@ def encoder_size(cfg: DictConfig) -> int:
     return render_size(cfg) if cfg.agent.augment == "identity" else int(cfg.agent.crop_size)
 
 
+def background_spec(cfg: DictConfig, split: str) -> Any:
+    """The BackgroundSpec of this config's `split` ('train' | 'eval'), or None (default setting)."""
+    from s2r_lightning.envs import BackgroundSpec
+
+    bg = cfg.setting.background
+    if bg is None:
+        return None
+    source = bg.source_dir if split == "train" else (bg.eval_source_dir or bg.source_dir)
+    # A user directory is used whole; the built-in sources have disjoint train / eval splits.
+    return BackgroundSpec(kind=bg.kind, source_dir=source, split=split if source is None else "all")
+
+
+def verify_backgrounds(cfg: DictConfig) -> None:
+    """Decode every file of the train and eval background sources (ValueError naming a bad one)."""
+    from s2r_lightning.envs import verify_sources
+
+    for split, key in (("train", "setting.background.source_dir"), ("eval", "setting.background.eval_source_dir")):
+        spec = background_spec(cfg, split)
+        if spec is not None:
+            same = split == "eval" and cfg.setting.background.eval_source_dir is None
+            verify_sources(spec, key="setting.background.source_dir" if same else key)
+
+
 def make_env(cfg: DictConfig, *, seed: int, split: str) -> Any:
     """The training (split='train') or evaluation (split='eval') env of this config."""
-    from s2r_lightning.envs import BackgroundSpec
     from s2r_lightning.envs import make_env as _make_env
 
-    background = None
-    bg = cfg.setting.background
-    if bg is not None:
-        source = bg.source_dir if split == "train" else (bg.eval_source_dir or bg.source_dir)
-        # A user directory is used whole; the built-in sources have disjoint train / eval splits.
-        background = BackgroundSpec(kind=bg.kind, source_dir=source, split=split if source is None else "all")
+    background = background_spec(cfg, split)
     return _make_env(
         cfg.task.name,
         seed=seed,

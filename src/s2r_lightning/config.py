@@ -86,8 +86,25 @@ def _int(lo: int) -> Callable[[Any], bool]:
     return lambda v: _is_int(v) and v >= lo
 
 
+def _num(v: Any) -> bool:
+    """A finite real number (bools are not numbers here; inf / nan are refused)."""
+    import math
+
+    return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+
+
 def _pos_float(v: Any) -> bool:
-    return isinstance(v, int | float) and not isinstance(v, bool) and v > 0
+    return _num(v) and v > 0
+
+
+def _bool(v: Any) -> bool:
+    return isinstance(v, bool)
+
+
+#: seeds go to numpy's legacy RandomState (dm_control tasks): below 2**32, derived ones too
+SEED_LIMIT = 2**32
+#: rank r runs with seed + RANK_SEED_STRIDE * r (build.collector_factory)
+RANK_SEED_STRIDE = 1000
 
 
 def _choice(*choices: Any) -> Callable[[Any], bool]:
@@ -106,7 +123,7 @@ def _check_media_dir(key: str, path: Any, exts: tuple[str, ...]) -> None:
 
 def validate(cfg: DictConfig) -> None:
     """Raise ConfigError (one line) for the first invalid value; nothing is created on disk."""
-    _check(cfg, "seed", _int(0), "an integer >= 0")
+    seed = _check(cfg, "seed", _int(0), "an integer >= 0")
     _check(cfg, "steps", _int(1), "an integer number of env steps >= 1")
     _check(cfg, "run_dir", lambda v: isinstance(v, str) and v != "", "a directory path")
     _check(cfg, "resume", lambda v: v is None or (isinstance(v, str) and v != ""), "null, last, auto, or a checkpoint path")
@@ -114,15 +131,34 @@ def validate(cfg: DictConfig) -> None:
     _check(cfg, "env.frame_stack", _int(1), "an integer >= 1")
     _check(cfg, "env.episode_length", _int(1), "an integer >= 1 (env steps)")
     _check(cfg, "env.camera_id", lambda v: v is None or _is_int(v), "null or an integer camera id")
-    _check(cfg, "task.action_repeat", lambda v: v is None or _int(1)(v), "null or an integer >= 1")
+    _check(cfg, "task.name", lambda v: isinstance(v, str) and v != "", "a task name (e.g. cup_catch or any domain_task)")
+    repeat = _check(cfg, "task.action_repeat", lambda v: v is None or _int(1)(v), "null or an integer >= 1")
+    if repeat is not None:
+        _check(cfg, "env.episode_length", lambda v: v >= repeat, f"an integer >= task.action_repeat ({repeat})")
     _check(cfg, "task.critic_lr", lambda v: v is None or _pos_float(v), "null or a float > 0")
     _check(cfg, "task.actor_lr", lambda v: v is None or _pos_float(v), "null or a float > 0")
     _check(cfg, "replay.capacity", _int(2), "an integer >= 2 (frame slots)")
     _check(cfg, "replay.storage", _choice("auto", "ram", "memmap", "device"), "auto, ram, memmap, device")
-    _check(cfg, "replay.n_step", _int(1), "an integer >= 1")
+    n_step = _check(cfg, "replay.n_step", _int(1), "an integer >= 1")
+    stack = int(_get(cfg, "env.frame_stack")) if _get(cfg, "agent.obs") == "pixels" else 1
+    _check(cfg, "replay.capacity", lambda v: v >= stack + n_step + 1,
+           f"an integer >= frame_stack + n_step + 1 = {stack + n_step + 1} (frame slots: one full transition)")
     _check(cfg, "eval.every", _int(1), "an integer >= 1 (env steps)")
     _check(cfg, "eval.episodes", _int(1), "an integer >= 1")
-    _check(cfg, "eval.seed_offset", _int(0), "an integer >= 0")
+    offset = _check(cfg, "eval.seed_offset", _int(0), "an integer >= 0")
+    devices = _get(cfg, "trainer.devices")
+    nodes = _get(cfg, "trainer.num_nodes")
+    ranks = (int(devices) if _is_int(devices) else 1) * (int(nodes) if _is_int(nodes) else 1)
+    top = max(int(seed) + int(offset), int(seed) + RANK_SEED_STRIDE * (ranks - 1))
+    if top >= SEED_LIMIT:
+        raise ConfigError(
+            f"seed={seed} is invalid with eval.seed_offset={offset} and {ranks} rank(s): derived seeds reach {top}; "
+            f"allowed: seed + eval.seed_offset and seed + {RANK_SEED_STRIDE} x (ranks - 1) below 2**32"
+        )
+    for key in ("eval.video", "allow_config_change", "trainer.deterministic", "agent.share_next_crop",
+                "logger.tensorboard", "logger.csv", "logger.progress"):
+        _check(cfg, key, _bool, "true or false")
+    _check(cfg, "logger.progress_every_s", _pos_float, "a finite number of seconds > 0")
     _check(cfg, "checkpoint.every", _int(1), "an integer >= 1 (env steps)")
     _check(cfg, "checkpoint.keep_last", _int(1), "an integer >= 1")
     _check(cfg, "logger.log_every", _int(1), "an integer >= 1 (updates)")
@@ -138,16 +174,26 @@ def validate(cfg: DictConfig) -> None:
         _check(cfg, a + k, _pos_float, "a float > 0")
     for k in ("actor_beta", "critic_beta", "alpha_beta", "discount"):
         hi_ok = k == "discount"  # gamma = 1 is legal; an Adam beta1 of 1 is not
-        _check(cfg, a + k, lambda v, hi_ok=hi_ok: isinstance(v, int | float) and (0 <= v < 1 or (hi_ok and v == 1)),
+        _check(cfg, a + k, lambda v, hi_ok=hi_ok: _num(v) and (0 <= v < 1 or (hi_ok and v == 1)),
                "a float in [0, 1]" if hi_ok else "a float in [0, 1)")
     for k in ("critic_tau", "encoder_tau"):
-        _check(cfg, a + k, lambda v: isinstance(v, int | float) and 0 < v <= 1, "a float in (0, 1]")
+        _check(cfg, a + k, lambda v: _num(v) and 0 < v <= 1, "a float in (0, 1]")
+    lo_std = _check(cfg, a + "log_std_min", _num, "a finite float")
+    _check(cfg, a + "log_std_max", lambda v: _num(v) and v > lo_std, f"a finite float > agent.log_std_min ({lo_std})")
     _check(cfg, a + "image_size", lambda v: v is None or _int(16)(v), "null or an integer >= 16")
     render = _get(cfg, a + "image_size") or _get(cfg, "env.image_size")
     if aug == "crop":
         _check(cfg, a + "crop_size", lambda v: _int(8)(v) and v <= render, f"an integer in [8, {render}] (the render size)")
     elif aug == "translate":
         _check(cfg, a + "crop_size", lambda v: _is_int(v) and v >= render, f"an integer >= {render} (the translate canvas)")
+    if _get(cfg, a + "obs") == "pixels":
+        seen = int(render if aug == "identity" else _get(cfg, a + "crop_size"))
+        layers = int(_get(cfg, a + "num_layers"))
+        # one stride-2 3x3 conv, then (layers - 1) valid 3x3 convs: the output must keep >= 1 pixel
+        need = 2 * (2 * (layers - 1) + 1) + 1
+        if (seen - 3) // 2 + 1 - 2 * (layers - 1) < 1:
+            raise ConfigError(f"agent.num_layers={layers} is invalid for an encoder input of {seen} px; "
+                              f"allowed: an input of at least {need} px for {layers} layers, or fewer layers")
     aux = _check(cfg, a + "aux.name", _choice("none", "s2r"), "none, s2r")
     if aux == "s2r":
         if _get(cfg, a + "obs") != "pixels":
@@ -162,12 +208,22 @@ def validate(cfg: DictConfig) -> None:
             raise ConfigError(f"agent.aux.n_views={n} is invalid for objective ceb; allowed: 1")
         if obj in ("mceb", "mib") and n < 2:
             raise ConfigError(f"agent.aux.n_views={n} is invalid for objective {obj}; allowed: 2..4 (ceb for 1)")
+        for k in ("latent_dim", "hidden_dim"):
+            _check(cfg, a + f"aux.{k}", _int(1), "an integer >= 1")
+        _check(cfg, a + "aux.learn_predictor_std", _bool, "true or false")
+        _check(cfg, a + "aux.lr", _pos_float, "a finite float > 0")
+        _check(cfg, a + "aux.beta1", lambda v: _num(v) and 0 <= v < 1, "a float in [0, 1)")
         for k in ("start", "end"):
-            _check(cfg, a + f"aux.beta.{k}", _pos_float, "a float > 0")
+            _check(cfg, a + f"aux.beta.{k}", _pos_float, "a finite float > 0")
         _check(cfg, a + "aux.beta.length", _int(1), "an integer >= 1 (env steps)")
+        _check(cfg, a + "aux.beta.update_every", _int(1), "an integer >= 1 (env steps)")
         per_view = _get(cfg, a + "aux.beta.per_view")
-        if per_view is not None and len(per_view) != n:
-            raise ConfigError(f"agent.aux.beta.per_view has {len(per_view)} entries; allowed: one per view ({n})")
+        if per_view is not None:
+            if not OmegaConf.is_list(per_view) or len(per_view) != n:
+                raise ConfigError(f"agent.aux.beta.per_view={per_view!r} is invalid; allowed: null or a list of one {{start, end}} per view ({n})")
+            for j in range(n):
+                for k in ("start", "end"):
+                    _check(cfg, a + f"aux.beta.per_view.{j}.{k}", _pos_float, "a finite float > 0")
     bg = _get(cfg, "setting.background")
     if bg is not None:
         kind = _check(cfg, "setting.background.kind", _choice("image", "video"), "image, video")

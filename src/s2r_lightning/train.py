@@ -186,7 +186,11 @@ def _train(cfg: DictConfig, early: EarlySignals) -> dict[str, Any]:
     resume_step = _resume_state(cfg, ckpt_path) if ckpt_path is not None else None
     L.seed_everything(int(cfg.seed), workers=False, verbose=False)
     # Built before the run directory exists: a bad task or background source leaves nothing behind.
-    first_env = build.make_env(cfg, seed=int(cfg.seed), split="train")
+    try:
+        build.verify_backgrounds(cfg)  # every file of both splits decodes, before run_dir exists
+        first_env = build.make_env(cfg, seed=int(cfg.seed), split="train")
+    except ValueError as err:  # the env's own checks (camera id, sizes, background files): one line
+        raise ConfigError(str(err)) from None
     repeat = int(first_env.action_repeat)
     if int(cfg.steps) % repeat and _process_rank() == 0:
         print(f"note: steps={cfg.steps} is not a multiple of the action repeat ({repeat}): the run stops at "

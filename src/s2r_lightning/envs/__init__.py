@@ -4,7 +4,7 @@ Importing this package imports neither dm_control nor mujoco: make_env() first p
 headless GL backend (ensure_gl_backend), which must happen before they are imported.
 """
 
-from .backgrounds import BUILTIN_PHOTOS, BackgroundSpec, make_background
+from .backgrounds import BUILTIN_PHOTOS, BackgroundSpec, make_background, verify_sources
 from .dmc import (
     DEFAULT_ACTION_REPEAT,
     TASKS,
@@ -32,4 +32,5 @@ __all__ = [
     "make_background",
     "make_env",
     "resolve_task",
+    "verify_sources",
 ]

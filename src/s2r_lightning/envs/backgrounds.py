@@ -256,6 +256,40 @@ class VideoBackground:
 
 Background = ImageBackground | VideoBackground
 
+#: what a corrupt, truncated, empty or mislabelled media file raises from imageio / PIL / ffmpeg
+_DECODE_ERRORS = (OSError, ValueError, RuntimeError, SyntaxError, EOFError, IndexError)
+
+
+def verify_sources(spec: BackgroundSpec, key: str = _SPEC_KEY + ".source_dir") -> int:
+    """Decode every image (or the first frame of every video) of a user's source directory, so a
+    bad file is a one-line error naming it before the run starts; returns the number checked.
+    The built-in sources (source_dir None) ship with their packages and are not re-checked."""
+    if spec.source_dir is None:
+        return 0
+    if spec.kind == "image":
+        paths = _list_media(spec.source_dir, IMAGE_EXTENSIONS, "images")
+        for path in paths:
+            try:
+                image = iio.imread(path)
+            except _DECODE_ERRORS as err:
+                raise ValueError(f"{key}: cannot decode image {path!r} (corrupt, truncated or not an image: "
+                                 f"{type(err).__name__}); allowed: readable png/jpg files") from None
+            if image.ndim not in (2, 3) or min(image.shape[:2]) < 1:
+                raise ValueError(f"{key}: image {path!r} has shape {image.shape}; allowed: a 2-D gray or RGB(A) image")
+        return len(paths)
+    paths = _list_media(spec.source_dir, VIDEO_EXTENSIONS, "videos")
+    for path in paths:
+        plugin = None if path.lower().endswith(".gif") else "FFMPEG"
+        try:
+            first = next(iter(iio.imiter(path, plugin=plugin)), None)
+        except _DECODE_ERRORS as err:
+            # imageio's own message for a broken mp4 suggests installing pyav, which would not help
+            raise ValueError(f"{key}: cannot open video {path!r} (corrupt, truncated or not a video: "
+                             f"{type(err).__name__}); allowed: readable mp4/avi/gif files") from None
+        if first is None:
+            raise ValueError(f"{key}: video {path!r} has no frames; allowed: a video with at least one frame")
+    return len(paths)
+
 
 def make_background(spec: BackgroundSpec, size: int, seed: int) -> Background:
     """The background source of `spec` at `size` x `size`, its RNG derived from `seed`."""

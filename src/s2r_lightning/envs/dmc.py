@@ -301,7 +301,7 @@ def make_env(
         environment_kwargs={"flat_observation": False},
     )
     if camera_id >= env.physics.model.ncam:
-        raise ValueError(f"camera_id must be < {env.physics.model.ncam} for {domain}")
+        raise ValueError(f"env.camera_id={camera_id} is invalid for {domain}; allowed: null or 0..{env.physics.model.ncam - 1}")
     config = {
         "from_pixels": bool(from_pixels),
         "image_size": int(image_size),
