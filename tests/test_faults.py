@@ -371,3 +371,15 @@ def test_cli_refuses_a_gl_backend_that_cannot_render(tmp_path: Path) -> None:
     assert proc.returncode == 2, proc.stderr[-2000:]
     (line,) = errors(proc)
     assert "MUJOCO_GL='glfw' cannot render here" in line and not run_dir.exists()
+
+
+def test_the_non_finite_message_names_the_checkpoint_left_or_says_there_is_none(tmp_path: Path) -> None:
+    from s2r_lightning.metrics_log import NonFiniteLossError
+    from s2r_lightning.train import nonfinite_message
+
+    err = NonFiniteLossError("non-finite critic_loss at env step 96")
+    assert nonfinite_message(err, tmp_path).endswith("no checkpoint was written before it")
+    (tmp_path / "checkpoints").mkdir()
+    (tmp_path / "checkpoints" / "last.ckpt").write_bytes(b"x")
+    msg = nonfinite_message(err, tmp_path)
+    assert msg.startswith("error: non-finite critic_loss at env step 96") and str(tmp_path / "checkpoints" / "last.ckpt") in msg

@@ -263,6 +263,13 @@ def _train(cfg: DictConfig, early: EarlySignals) -> dict[str, Any]:
     return {"counters": counters.state_dict(), "eval": evaluation.history, "run_dir": str(run_dir)}
 
 
+def nonfinite_message(err: Exception, run_dir: Path) -> str:
+    """The one-line report of a non-finite loss: the loss, its env step, and the checkpoint left."""
+    last = run_dir / "checkpoints" / "last.ckpt"
+    kept = f"the last good checkpoint is {last}" if last.exists() else "no checkpoint was written before it"
+    return f"error: {err}; {kept}"
+
+
 def _hydra_entry() -> None:
     import hydra
 
@@ -274,9 +281,7 @@ def _hydra_entry() -> None:
             print(f"error: {err}", file=sys.stderr)
             raise SystemExit(2) from None
         except NonFiniteLossError as err:  # the last good checkpoint is left as it was
-            last = Path(cfg.run_dir) / "checkpoints" / "last.ckpt"
-            kept = f"the last good checkpoint is {last}" if last.exists() else "no checkpoint was written before it"
-            print(f"error: {err}; {kept}", file=sys.stderr)
+            print(nonfinite_message(err, Path(cfg.run_dir)), file=sys.stderr)
             raise SystemExit(1) from None
         except ResourceError as err:  # disk full: named path, space needed, what is intact
             print(f"error: {err}", file=sys.stderr)
