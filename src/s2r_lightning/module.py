@@ -122,6 +122,7 @@ class SACModule(L.LightningModule):
         bf16 = precision == "bf16-mixed"
         set_encoder_precision(self, bf16=bf16, channels_last=bf16 if channels_last is None else channels_last)
         self.n_views = aux.n_views if aux is not None else 1
+        self.obs_shape, self.action_dim = tuple(int(d) for d in obs_shape), int(action_dim)
         self.log_every = log_every
         self.metrics = MetricAccumulator()
         self._standalone_opts: list[torch.optim.Optimizer] | None = None
@@ -332,6 +333,7 @@ class SACModule(L.LightningModule):
         checkpoint["run_config"] = self.run_config
         checkpoint["metric_sums"] = self.metrics.state_dict()
         checkpoint["elapsed_s"] = self.elapsed_s()
+        checkpoint["module_shapes"] = {"obs_shape": list(self.obs_shape), "action_dim": self.action_dim}
 
     @torch.no_grad()
     def assert_ranks_in_sync(self) -> None:
@@ -345,6 +347,35 @@ class SACModule(L.LightningModule):
         gathered = torch.stack(parts)  # (world, 3)
         if not torch.equal(gathered.min(0).values, gathered.max(0).values):
             raise RuntimeError(f"DDP ranks diverged at env step {self.counters.total_env_steps}: {gathered.tolist()}")
+
+    @classmethod
+    def load_from_checkpoint(  # type: ignore[override]
+        cls, checkpoint_path: str | Any, map_location: Any = "cpu", **overrides: Any
+    ) -> SACModule:
+        """The agent saved in `checkpoint_path`, rebuilt from the run config stored in it (networks,
+        temperature, aux loss, counters; no optimiser, env or buffer). `overrides` are SACModule
+        keyword arguments (e.g. precision="bf16-mixed")."""
+        from omegaconf import OmegaConf
+
+        from s2r_lightning import build
+
+        ckpt = torch.load(checkpoint_path, map_location=map_location, weights_only=False, mmap=True)
+        if not isinstance(ckpt, dict) or "run_config" not in ckpt or "module_shapes" not in ckpt:
+            raise ValueError(f"not a checkpoint of this project (or one from before module_shapes): {checkpoint_path}")
+        cfg = OmegaConf.create(ckpt["run_config"])
+        shapes = ckpt["module_shapes"]
+        action_dim = int(shapes["action_dim"])
+        kwargs: dict[str, Any] = {
+            "obs_shape": tuple(shapes["obs_shape"]), "action_dim": action_dim, "hp": build.hyper(cfg),
+            "aux": build.aux_loss(cfg, feature_dim=int(cfg.agent.feature_dim), action_dim=action_dim),
+            "log_every": int(cfg.logger.log_every),
+        }
+        kwargs.update(overrides)
+        module = cls(**kwargs)
+        module.load_state_dict(ckpt["state_dict"])
+        module.on_load_checkpoint(ckpt)
+        module.run_config = ckpt["run_config"]
+        return module
 
     def on_load_checkpoint(self, checkpoint: dict[str, Any]) -> None:
         if "counters" in checkpoint:

@@ -1,0 +1,119 @@
+"""Evaluate a saved agent: deterministic episodes, optionally under another background setting.
+
+    python -m s2r_lightning.evaluate CKPT [--episodes 10] [--setting default|image|video]
+        [--video] [--upscale 4] [--out DIR] [--seed-offset 200000]
+
+The agent is rebuilt from the run config stored in the checkpoint (`SACModule.load_from_checkpoint`).
+The environment is the run's task with its frame size, stack, action repeat, camera and episode
+length; `--setting` swaps the background (the generalisation test of the paper's Sec. 5.1: train
+on default, evaluate on image / video), using the built-in *evaluation* split of the sources. Its
+seed is the run's seed + `--seed-offset` (default 200000: neither the training env nor the
+periodic evaluation env of the run). Prints the mean +- std and, as its last line, one JSON object
+(`episode_return_mean`, `episode_return_std`, `episodes`, `returns`, ...); with `--video` writes an
+mp4 of the first episode (frames upscaled `--upscale` times with nearest neighbour, for viewing).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+SETTINGS = ("default", "image", "video")
+
+
+def evaluation_config(run_config: dict[str, Any], setting: str | None) -> Any:
+    """The run's config with `setting` (its conf/setting/<name>.yaml) swapped in."""
+    from omegaconf import OmegaConf
+
+    from s2r_lightning.config import CONF_DIR
+
+    cfg = OmegaConf.create(run_config)
+    if setting is not None and setting != cfg.setting.name:
+        cfg.setting = OmegaConf.load(CONF_DIR / "setting" / f"{setting}.yaml")
+    return cfg
+
+
+def run_episodes(module: Any, env: Any, episodes: int, record: bool) -> tuple[list[float], list[np.ndarray]]:
+    """Deterministic (mean-action) episodes; the frames of the first when `record`."""
+    from s2r_lightning.callbacks.evaluation import _frame_hwc
+
+    returns, frames = [], []
+    for ep in range(episodes):
+        step = env.reset()
+        total = 0.0
+        if ep == 0 and record:
+            frames.append(_frame_hwc(step.obs))
+        while not step.last:
+            step = env.step(module.act_numpy(step.obs, deterministic=True))
+            total += step.reward
+            if ep == 0 and record:
+                frames.append(_frame_hwc(step.obs))
+        returns.append(total)
+    return returns, frames
+
+
+def main(argv: list[str] | None = None) -> dict[str, Any]:
+    p = argparse.ArgumentParser(prog="python -m s2r_lightning.evaluate", description=__doc__.splitlines()[0])
+    p.add_argument("ckpt", type=Path, help="a checkpoint written by s2r-lightning (e.g. run_dir/checkpoints/last.ckpt)")
+    p.add_argument("--episodes", type=int, default=10, help="deterministic episodes (default 10)")
+    p.add_argument("--setting", choices=SETTINGS, default=None, help="background setting (default: the run's)")
+    p.add_argument("--video", action="store_true", help="write an mp4 of the first episode")
+    p.add_argument("--upscale", type=int, default=4, help="nearest-neighbour upscale of the video frames")
+    p.add_argument("--out", type=Path, default=None, help="where the mp4 goes (default: the run's videos/)")
+    p.add_argument("--seed-offset", type=int, default=200000, help="env seed = run seed + this")
+    a = p.parse_args(argv)
+    if a.episodes < 1 or a.upscale < 1 or a.seed_offset < 0:
+        p.error("--episodes and --upscale must be >= 1, --seed-offset >= 0")
+
+    from s2r_lightning import build, rundir
+    from s2r_lightning.module import SACModule
+
+    if not rundir.loadable(a.ckpt):
+        print(f"error: not a checkpoint: {a.ckpt}; allowed: a checkpoint written by s2r-lightning", file=sys.stderr)
+        raise SystemExit(2)
+    module = SACModule.load_from_checkpoint(a.ckpt)
+    module.eval()
+    cfg = evaluation_config(module.run_config, a.setting)
+    seed = int(cfg.seed) + a.seed_offset
+    if seed >= 2**32:
+        print(f"error: --seed-offset={a.seed_offset}: run seed + offset must be < 2**32", file=sys.stderr)
+        raise SystemExit(2)
+    try:
+        build.verify_backgrounds(cfg)
+        env = build.make_env(cfg, seed=seed, split="eval")
+    except ValueError as err:
+        print(f"error: {err}", file=sys.stderr)
+        raise SystemExit(2) from None
+    record = a.video and len(env.observation_shape) == 3
+    returns, frames = run_episodes(module, env, a.episodes, record)
+    mean, std = float(np.mean(returns)), float(np.std(returns))
+    video = None
+    if record:
+        from s2r_lightning.callbacks.evaluation import write_mp4
+
+        out = a.out or a.ckpt.resolve().parent.parent / "videos"
+        video = out / f"evaluate_{a.ckpt.stem}_{cfg.setting.name}.mp4"
+        big = [np.kron(f, np.ones((a.upscale, a.upscale, 1), dtype=np.uint8)) for f in frames]
+        write_mp4(video, big, fps=30)
+    counters = module.counters.state_dict()
+    print(f"{cfg.task.name} / {cfg.agent.name} / trained on {module.run_config['setting']['name']}, evaluated on "
+          f"{cfg.setting.name}: {mean:.1f} +- {std:.1f} over {a.episodes} episodes "
+          f"(checkpoint at env step {counters['env_steps'] * counters.get('world_size', 1)})")
+    result = {
+        "episode_return_mean": mean, "episode_return_std": std, "episodes": a.episodes,
+        "returns": returns, "task": str(cfg.task.name), "agent": str(cfg.agent.name),
+        "trained_setting": module.run_config["setting"]["name"], "setting": str(cfg.setting.name),
+        "env_step": counters["env_steps"] * counters.get("world_size", 1), "seed": seed,
+        "checkpoint": str(a.ckpt), "video": str(video) if video else None,
+    }  # fmt: skip
+    print(json.dumps(result))
+    return result
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,66 @@
+"""Evaluating a saved agent: load_from_checkpoint, the CLI's episodes, settings, video and JSON."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+from cfg import TINY, compose_cfg
+
+from s2r_lightning.module import SACModule
+from s2r_lightning.train import train
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    run_dir = tmp_path_factory.mktemp("ev") / "run"
+    train(compose_cfg([*TINY, "agent=s2r", "task=cup_catch", f"run_dir={run_dir}", "eval.video=false"]))
+    return run_dir
+
+
+def test_load_from_checkpoint_rebuilds_the_agent(trained: Path) -> None:
+    path = trained / "checkpoints" / "last.ckpt"
+    module = SACModule.load_from_checkpoint(path)
+    ckpt = torch.load(path, weights_only=False, map_location="cpu")
+    assert module.aux is not None and module.counters.env_steps == ckpt["counters"]["env_steps"]
+    for k, v in module.state_dict().items():
+        assert torch.equal(v, ckpt["state_dict"][k]), k
+    obs = torch.randint(0, 256, module.obs_shape, dtype=torch.uint8)
+    assert module.act(obs, deterministic=True).shape == (module.action_dim,)
+    bf16 = SACModule.load_from_checkpoint(path, precision="bf16-mixed")  # keyword overrides
+    assert bf16.precision == "bf16-mixed"
+
+
+def _evaluate(*args: str, cwd: Path) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "s2r_lightning.evaluate", *args], cwd=cwd,
+                          capture_output=True, text=True, timeout=300)
+
+
+def test_cli_evaluates_under_another_setting_and_writes_a_video(trained: Path, tmp_path: Path) -> None:
+    proc = _evaluate(str(trained / "checkpoints" / "last.ckpt"), "--episodes", "2", "--setting", "image",
+                     "--video", "--upscale", "2", "--out", str(tmp_path), cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    result = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert result["episodes"] == 2 and len(result["returns"]) == 2
+    assert result["setting"] == "image" and result["trained_setting"] == "default"
+    assert result["episode_return_mean"] == pytest.approx(sum(result["returns"]) / 2)
+    video = Path(result["video"])
+    assert video.parent == tmp_path and video.is_file()
+    import imageio.v3 as iio
+
+    assert iio.imread(video, index=0).shape[:2] == (64, 64)  # 32 px frames x 2
+
+
+def test_cli_is_deterministic_and_refuses_non_checkpoints(trained: Path, tmp_path: Path) -> None:
+    ckpt = str(trained / "checkpoints" / "last.ckpt")
+    a = json.loads(_evaluate(ckpt, "--episodes", "1", cwd=tmp_path).stdout.strip().splitlines()[-1])
+    b = json.loads(_evaluate(ckpt, "--episodes", "1", cwd=tmp_path).stdout.strip().splitlines()[-1])
+    assert a["returns"] == b["returns"]
+    bad = tmp_path / "bad.ckpt"
+    bad.write_bytes(b"nope")
+    proc = _evaluate(str(bad), cwd=tmp_path)
+    assert proc.returncode == 2 and f"not a checkpoint: {bad}" in proc.stderr
