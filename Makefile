@@ -19,7 +19,7 @@ ARGS ?=
 TRAIN_ARGS := task=$(TASK) agent=$(AGENT) setting=$(SETTING) seed=$(SEED) preset=$(PRESET) \
 	$(if $(STEPS),steps=$(STEPS)) $(if $(RUN_DIR),run_dir=$(RUN_DIR)) $(if $(RESUME),resume=$(RESUME)) $(ARGS)
 
-.PHONY: help install train eval test test-all lint bench-env bench-replay bench-update bench-state bench-pixel clean-venv
+.PHONY: help install train eval report test test-all lint bench-env bench-replay bench-update bench-state bench-pixel clean-venv
 
 help: ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-14s %s\n", $$1, $$2}'
@@ -37,6 +37,11 @@ install: $(STAMP) ## create .venv and install the project (+ dev tools)
 
 train: $(STAMP) ## train: make train TASK=cup_catch AGENT=s2r SETTING=default SEED=1 [STEPS= PRESET=smoke RESUME=last ARGS=...]
 	$(PY) -m s2r_lightning.train $(TRAIN_ARGS)
+
+RUNS ?= runs
+OUT ?=
+report: $(STAMP) ## Table 1, curves and rliable aggregates from run dirs: make report RUNS=runs [OUT=report]
+	$(PY) -m s2r_lightning.report "$(RUNS)" $(if $(OUT),--out "$(OUT)") $(ARGS)
 
 EPISODES ?= 10
 eval: $(STAMP) ## evaluate a checkpoint: make eval CKPT=run_dir/checkpoints/last.ckpt [EPISODES=10 SETTING=image VIDEO=1]

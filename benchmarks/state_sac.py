@@ -46,7 +46,6 @@ from __future__ import annotations
 import argparse
 import csv
 import json
-import math
 import os
 import shutil
 import statistics
@@ -276,39 +275,19 @@ def summarise(task: str, runs: list[Run], steps: int) -> dict[str, Any]:
 
 
 def plot(tasks: list[str], runs: list[Run], png: Path, title: str) -> None:
-    """One panel per task: mean and standard error over seeds, published score dashed."""
+    """One panel per task through `make report`'s code: mean +- s.e. over seeds, published marked."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    import numpy as np
 
+    from s2r_lightning.report import RunRecord, plot_curves
+
+    records = [RunRecord(r.run_dir, r.task, "state_sac", "default", r.seed, r.action_repeat,
+                         {s: v for s, v in r.evals}) for r in runs]  # fmt: skip
     fig, axes = plt.subplots(1, len(tasks), figsize=(5.2 * len(tasks), 4.0), squeeze=False)
     for ax, task in zip(axes[0], tasks, strict=True):
-        curves = [dict(r.evals) for r in runs if r.task == task and r.evals]
-        xs = sorted({x for c in curves for x in c})
-        for c in curves:  # each seed, faint
-            ax.plot(list(c), list(c.values()), color="C0", alpha=0.25, lw=0.8)
-        if xs:
-            ys = [[c[x] for c in curves if x in c] for x in xs]
-            mean = np.array([np.mean(y) for y in ys])
-            se = np.array([np.std(y, ddof=1) / math.sqrt(len(y)) if len(y) > 1 else 0.0
-                           for y in ys])  # fmt: skip
-            ax.plot(xs, mean, color="C0", lw=2, marker="o", ms=3,
-                    label=f"ours, mean ± s.e. over {len(curves)} seed(s)")  # fmt: skip
-            ax.fill_between(xs, mean - se, mean + se, color="C0", alpha=0.25, lw=0)
-        if task in PUBLISHED_100K:
-            score = PUBLISHED_100K[task][0]
-            ax.axhline(score, color="C3", ls="--", lw=1.2,
-                       label=f"published State SAC 100k: {score:.0f}")  # fmt: skip
-        ar = {r.action_repeat for r in runs if r.task == task}
-        ax.set_title(f"{task} (action repeat {'/'.join(map(str, sorted(ar)))})")
-        ax.set_xlabel("env steps")
-        ax.set_ylabel("eval episode return (10 episodes)")
-        ax.set_ylim(0, 1000)
-        ax.set_xlim(0, max(xs, default=1.0) * 1.02)
-        ax.grid(alpha=0.3)
-        ax.legend(loc="best", fontsize=8)
+        plot_curves(ax, records, task, [100000])
     fig.suptitle(title)
     fig.tight_layout()
     png.parent.mkdir(parents=True, exist_ok=True)

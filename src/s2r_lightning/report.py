@@ -1,0 +1,288 @@
+"""Run directories -> the paper's Table 1, learning curves and aggregate scores.
+
+    python -m s2r_lightning.report RUNS [--out OUT] [--columns 100000 500000]
+    make report RUNS=runs [OUT=report]
+
+Scans every run directory under RUNS (a folder holding config.yaml and metrics.csv), groups the
+runs by (task, agent, setting) and writes OUT/report.md with:
+
+- a Table-1-style table: at each column (100k and 500k env steps by default) the mean +- standard
+  error of the deterministic evaluation over seeds and the number of seeds, with the paper's
+  published mean +- std beside it (`published_scores.json`, shipped in the package). A run's
+  value at a column is its evaluation at that env step (within one policy step: a budget that is
+  not a multiple of the action repeat ends just short of it). Runs that have not reached a column
+  are listed by name with the env step they reached, never silently dropped;
+- learning curves, one PNG per task (`curves_<task>.png`, mean +- s.e. over seeds, one line per
+  agent / setting, the published 100k / 500k points marked) and one grid of all tasks;
+- with at least two tasks: aggregate scores per column with rliable (IQM of returns / 1000 with
+  95 % stratified-bootstrap confidence intervals; agents need runs on every task, the first
+  min-over-tasks seeds are used) and performance profiles (`profiles_<column>.png`).
+
+The last printed line is one JSON object with the table's figures.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import statistics
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+PUBLISHED = Path(__file__).with_name("published_scores.json")
+DMC_MAX_RETURN = 1000.0
+
+
+@dataclass
+class RunRecord:
+    """One run directory's identity and its evaluation curve."""
+
+    path: Path
+    task: str
+    agent: str
+    setting: str
+    seed: int
+    action_repeat: int
+    evals: dict[float, float] = field(default_factory=dict)  # env_step -> mean eval return
+
+    @property
+    def group(self) -> tuple[str, str, str]:
+        return self.task, self.agent, self.setting
+
+    @property
+    def reached(self) -> float:
+        return max(self.evals, default=0.0)
+
+    def at(self, step: int) -> float | None:
+        """The evaluation at `step` (within one policy step below it), or None."""
+        hits = [s for s in self.evals if step - self.action_repeat < s <= step]
+        return self.evals[max(hits)] if hits else None
+
+
+def read_curve(metrics: Path) -> dict[float, float]:
+    """env_step -> eval/episode_return from a metrics.csv (rows without an evaluation skipped)."""
+    out: dict[float, float] = {}
+    with metrics.open(newline="") as f:
+        for row in csv.DictReader(f):
+            if row.get("eval/episode_return") and row.get("env_step"):
+                out[float(row["env_step"])] = float(row["eval/episode_return"])
+    return dict(sorted(out.items()))
+
+
+def scan(root: Path) -> list[RunRecord]:
+    """Every run directory under `root` (config.yaml + metrics.csv), sorted by group and seed."""
+    from omegaconf import OmegaConf
+
+    runs = []
+    for config in sorted(root.rglob("config.yaml")):
+        d = config.parent
+        if not (d / "metrics.csv").is_file() or "abandoned_start" in d.parts:
+            continue
+        cfg = OmegaConf.load(config)
+        repeat = cfg.task.get("action_repeat") or 1
+        runs.append(RunRecord(d, str(cfg.task.name), str(cfg.agent.name), str(cfg.setting.name), int(cfg.seed),
+                              int(repeat), read_curve(d / "metrics.csv")))
+    return sorted(runs, key=lambda r: (r.group, r.seed, str(r.path)))
+
+
+def published() -> dict[str, Any]:
+    return json.loads(PUBLISHED.read_text())
+
+
+def mean_se(values: list[float]) -> tuple[float, float]:
+    mean = statistics.fmean(values)
+    return mean, (statistics.stdev(values) / math.sqrt(len(values)) if len(values) > 1 else 0.0)
+
+
+def summarise(runs: list[RunRecord], columns: list[int]) -> dict[str, Any]:
+    """Per group and column: values per seed, mean, s.e., n, and the runs that fall short."""
+    pub = published()["scores"]
+    out: dict[str, Any] = {}
+    for group in sorted({r.group for r in runs}):
+        task, agent, setting = group
+        members = [r for r in runs if r.group == group]
+        entry: dict[str, Any] = {"task": task, "agent": agent, "setting": setting, "columns": {}}
+        for c in columns:
+            vals = {r.seed: v for r in members if (v := r.at(c)) is not None}
+            short = [f"{r.path} (at {int(r.reached)})" for r in members if r.at(c) is None]
+            col: dict[str, Any] = {"values": vals, "n": len(vals), "not_reached": short}
+            if vals:
+                col["mean"], col["se"] = mean_se(list(vals.values()))
+            p = pub.get(str(c), {}).get(task, {}).get(agent) if setting == "default" else None
+            col["published"] = p
+            entry["columns"][str(c)] = col
+        out["/".join(group)] = entry
+    return out
+
+
+def table_lines(summary: dict[str, Any], columns: list[int]) -> list[str]:
+    head = "| task | agent | setting | " + " | ".join(f"{c // 1000}k ours (n) | {c // 1000}k published" for c in columns) + " |"
+    lines = [head, "|" + "---|" * (3 + 2 * len(columns))]
+    for e in summary.values():
+        cells = [e["task"], e["agent"], e["setting"]]
+        for c in columns:
+            col = e["columns"][str(c)]
+            cells.append(f"{col['mean']:.0f} ± {col['se']:.0f} ({col['n']})" if col["n"] else "not reached")
+            cells.append(f"{col['published'][0]:.0f} ± {col['published'][1]:.0f}" if col["published"] else "-")
+        lines.append("| " + " | ".join(cells) + " |")
+    short = [(e, c, s) for e in summary.values() for c in columns for s in e["columns"][str(c)]["not_reached"]]
+    if short:
+        lines += ["", "Runs that have not reached a column (not in its figures):", ""]
+        lines += [f"- {c // 1000}k, {e['task']} / {e['agent']} / {e['setting']}: {s}" for e, c, s in short]
+    return lines
+
+
+def plot_curves(ax: Any, runs: list[RunRecord], task: str, columns: list[int]) -> None:
+    """One task's panel: mean +- s.e. over seeds per (agent, setting), published points marked."""
+    import numpy as np
+
+    pub = published()["scores"]
+    groups = sorted({(r.agent, r.setting) for r in runs if r.task == task})
+    for i, (agent, setting) in enumerate(groups):
+        curves = [r.evals for r in runs if r.task == task and r.agent == agent and r.setting == setting and r.evals]
+        xs = sorted({x for c in curves for x in c})
+        if not xs:
+            continue
+        ys = [[c[x] for c in curves if x in c] for x in xs]
+        mean = np.array([np.mean(y) for y in ys])
+        se = np.array([np.std(y, ddof=1) / math.sqrt(len(y)) if len(y) > 1 else 0.0 for y in ys])
+        label = agent if setting == "default" else f"{agent} ({setting})"
+        ax.plot(xs, mean, color=f"C{i}", lw=2, label=f"{label}, {len(curves)} seed(s)")
+        ax.fill_between(xs, mean - se, mean + se, color=f"C{i}", alpha=0.2, lw=0)
+        for c in columns:
+            p = pub.get(str(c), {}).get(task, {}).get(agent) if setting == "default" else None
+            if p:
+                ax.errorbar([c], [p[0]], yerr=[p[1]], color=f"C{i}", marker="*", ms=10, capsize=3, ls="none")
+    ax.set_title(task)
+    ax.set_xlabel("env steps")
+    ax.set_ylabel("eval return")
+    ax.set_ylim(0, DMC_MAX_RETURN)
+    ax.grid(alpha=0.3)
+    ax.legend(loc="lower right", fontsize=7)
+
+
+def write_curves(runs: list[RunRecord], out: Path, columns: list[int]) -> list[Path]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    tasks = sorted({r.task for r in runs})
+    paths = []
+    for task in tasks:
+        fig, ax = plt.subplots(figsize=(6, 4.2))
+        plot_curves(ax, runs, task, columns)
+        fig.tight_layout()
+        paths.append(out / f"curves_{task}.png")
+        fig.savefig(paths[-1], dpi=110)
+        plt.close(fig)
+    if tasks:
+        cols = min(3, len(tasks))
+        rows = math.ceil(len(tasks) / cols)
+        fig, axes = plt.subplots(rows, cols, figsize=(5.2 * cols, 3.9 * rows), squeeze=False)
+        for ax, task in zip(axes.flat, tasks, strict=False):
+            plot_curves(ax, runs, task, columns)
+        for ax in list(axes.flat)[len(tasks):]:
+            ax.axis("off")
+        fig.tight_layout()
+        paths.append(out / "curves_grid.png")
+        fig.savefig(paths[-1], dpi=100)
+        plt.close(fig)
+    return paths
+
+
+def aggregate(runs: list[RunRecord], columns: list[int], out: Path, reps: int = 2000) -> dict[str, Any]:
+    """rliable IQM (95 % stratified-bootstrap CI) per agent and column; performance profiles."""
+    import numpy as np
+    from rliable import library as rly
+    from rliable import metrics, plot_utils
+
+    tasks = sorted({r.task for r in runs if r.setting == "default"})
+    result: dict[str, Any] = {"tasks": tasks, "columns": {}}
+    if len(tasks) < 2:
+        result["skipped"] = "fewer than two tasks"
+        return result
+    for c in columns:
+        scores: dict[str, Any] = {}
+        for agent in sorted({r.agent for r in runs}):
+            per_task = [[v for r in runs if r.agent == agent and r.task == t and r.setting == "default"
+                         and (v := r.at(c)) is not None] for t in tasks]
+            n = min(len(v) for v in per_task)
+            if n == 0:
+                continue  # an agent without runs on every task at this column is left out
+            scores[agent] = np.array([v[:n] for v in per_task]).T / DMC_MAX_RETURN  # (runs, tasks)
+        if not scores:
+            continue
+        iqm = lambda x: np.array([metrics.aggregate_iqm(x)])  # noqa: E731
+        point, ci = rly.get_interval_estimates(scores, iqm, reps=reps)
+        result["columns"][str(c)] = {
+            a: {"iqm": float(point[a][0]), "ci95": [float(ci[a][0][0]), float(ci[a][1][0])], "runs_per_task": int(s.shape[0])}
+            for a, s in scores.items()
+        }
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        thresholds = np.linspace(0.0, 1.0, 41)
+        dist, dist_ci = rly.create_performance_profile(scores, thresholds)
+        fig, ax = plt.subplots(figsize=(6, 4))
+        plot_utils.plot_performance_profiles(dist, thresholds, performance_profile_cis=dist_ci,
+                                             colors=dict(zip(scores, [f"C{i}" for i in range(len(scores))], strict=True)),
+                                             xlabel=r"normalised return $\tau$ (return / 1000)", ax=ax)
+        ax.set_title(f"performance profile at {c // 1000}k env steps ({len(tasks)} tasks)")
+        ax.legend(list(scores), loc="upper right", fontsize=8)
+        fig.tight_layout()
+        fig.savefig(out / f"profiles_{c // 1000}k.png", dpi=100)
+        plt.close(fig)
+    return result
+
+
+def report(root: Path, out: Path, columns: list[int], reps: int = 2000) -> dict[str, Any]:
+    runs = scan(root)
+    if not runs:
+        raise SystemExit(f"error: RUNS={root}: no run directories (config.yaml + metrics.csv) under it")
+    out.mkdir(parents=True, exist_ok=True)
+    summary = summarise(runs, columns)
+    pngs = write_curves(runs, out, columns)
+    agg = aggregate(runs, columns, out, reps=reps)
+    lines = [f"# Report: {len(runs)} runs under {root}", "",
+             "Deterministic evaluation return (10 episodes unless the runs said otherwise); ours: mean ± s.e. over "
+             "seeds (n seeds); published: the S2R paper's Table 1, mean ± std over 10 seeds.", "",
+             *table_lines(summary, columns), ""]  # fmt: skip
+    if agg["columns"]:
+        lines += ["## Aggregate (rliable)", "",
+                  f"IQM of return / 1000 over {len(agg['tasks'])} tasks ({', '.join(agg['tasks'])}), 95 % stratified-bootstrap CI.", "",
+                  "| env steps | agent | IQM | 95 % CI | runs per task |", "|---|---|---|---|---|"]  # fmt: skip
+        for c, per in agg["columns"].items():
+            for a, v in per.items():
+                lines.append(f"| {int(c) // 1000}k | {a} | {v['iqm']:.3f} | {v['ci95'][0]:.3f} – {v['ci95'][1]:.3f} | {v['runs_per_task']} |")
+        lines += ["", *(f"![profile]({p.name})" for p in sorted(out.glob("profiles_*.png"))), ""]
+    elif "skipped" in agg:
+        lines += [f"Aggregate scores: skipped ({agg['skipped']}).", ""]
+    lines += ["## Curves", "", *(f"![{p.stem}]({p.name})" for p in pngs), ""]
+    (out / "report.md").write_text("\n".join(lines))
+    return {"runs": len(runs), "summary": summary, "aggregate": agg, "report": str(out / "report.md"),
+            "pngs": [str(p) for p in pngs]}
+
+
+def main(argv: list[str] | None = None) -> None:
+    p = argparse.ArgumentParser(prog="python -m s2r_lightning.report", description=__doc__.splitlines()[0])
+    p.add_argument("runs", type=Path, help="a folder holding run directories (searched recursively)")
+    p.add_argument("--out", type=Path, default=None, help="where report.md and the PNGs go (default RUNS/report)")
+    p.add_argument("--columns", type=int, nargs="+", default=[100000, 500000], help="env steps of the table's columns")
+    p.add_argument("--reps", type=int, default=2000, help="bootstrap replications for the aggregate CIs")
+    a = p.parse_args(argv)
+    if not a.runs.is_dir():
+        raise SystemExit(f"error: RUNS={a.runs} is not a directory")
+    result = report(a.runs, a.out or a.runs / "report", sorted(a.columns), reps=a.reps)
+    print("\n".join(table_lines(result["summary"], sorted(a.columns))))
+    print(f"report: {result['report']}")
+    print(json.dumps(result, default=str))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,77 @@
+"""make report: run directories -> Table 1, curves, rliable aggregates; short runs are listed."""
+
+from __future__ import annotations
+
+import csv
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from s2r_lightning.report import published, report
+
+
+def fake_run(root: Path, task: str, agent: str, seed: int, curve: dict[int, float], setting: str = "default",
+             repeat: int = 8) -> Path:
+    d = root / task / agent / setting / f"seed_{seed}"
+    d.mkdir(parents=True)
+    (d / "config.yaml").write_text(
+        f"seed: {seed}\ntask:\n  name: {task}\n  action_repeat: {repeat}\nagent:\n  name: {agent}\nsetting:\n  name: {setting}\n"
+    )
+    with (d / "metrics.csv").open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=["env_step", "train/critic_loss", "eval/episode_return"])
+        w.writeheader()
+        for step, ret in curve.items():
+            w.writerow({"env_step": step, "train/critic_loss": 1.0, "eval/episode_return": ""})
+            w.writerow({"env_step": step, "train/critic_loss": "", "eval/episode_return": ret})
+    return d
+
+
+def test_table_values_not_reached_and_published(tmp_path: Path) -> None:
+    for seed, final in ((1, 800.0), (2, 900.0)):
+        # action repeat 3: a 100k budget ends at 99999, which counts as the 100k column
+        fake_run(tmp_path, "cartpole_swingup", "rad", seed, {0: 10.0, 50001: 400.0, 99999: final}, repeat=3)
+    short = fake_run(tmp_path, "cartpole_swingup", "rad", 3, {0: 10.0, 50000: 300.0})
+    result = report(tmp_path, tmp_path / "out", [100000, 500000], reps=100)
+    col = result["summary"]["cartpole_swingup/rad/default"]["columns"]["100000"]
+    assert col["values"] == {1: 800.0, 2: 900.0} and col["n"] == 2
+    assert col["mean"] == pytest.approx(850.0) and col["se"] == pytest.approx(50.0)
+    assert col["published"] == [828, 27]
+    assert any(str(short) in s and "at 50000" in s for s in col["not_reached"])
+    text = (tmp_path / "out" / "report.md").read_text()
+    assert "850 ± 50 (2)" in text and "828 ± 27" in text and str(short) in text
+    assert (tmp_path / "out" / "curves_cartpole_swingup.png").is_file() and (tmp_path / "out" / "curves_grid.png").is_file()
+    assert result["aggregate"].get("skipped") == "fewer than two tasks"
+
+
+def test_aggregate_iqm_over_two_tasks(tmp_path: Path) -> None:
+    for task in ("cartpole_swingup", "cup_catch"):
+        for seed in (1, 2, 3):
+            fake_run(tmp_path, task, "s2r", seed, {100000: 900.0 + seed})
+            fake_run(tmp_path, task, "rad", seed, {100000: 500.0 + 10 * seed})
+    result = report(tmp_path, tmp_path / "out", [100000], reps=200)
+    agg = result["aggregate"]["columns"]["100000"]
+    assert agg["s2r"]["iqm"] == pytest.approx(0.902, abs=1e-6)  # IQM of {901, 902, 903} x 2 tasks / 1000
+    lo, hi = agg["rad"]["ci95"]
+    assert lo <= agg["rad"]["iqm"] <= hi and agg["rad"]["runs_per_task"] == 3
+    assert (tmp_path / "out" / "profiles_100k.png").is_file()
+
+
+def test_published_scores_ship_with_the_package() -> None:
+    pub = published()["scores"]
+    assert pub["100000"]["cartpole_swingup"]["s2r"] == [868, 9]
+    assert pub["500000"]["cup_catch"]["rad"] == [974, 12]
+
+
+def test_cli_and_empty_dir(tmp_path: Path) -> None:
+    fake_run(tmp_path / "runs", "cup_catch", "rad", 1, {100000: 700.0}, repeat=4)
+    proc = subprocess.run([sys.executable, "-m", "s2r_lightning.report", str(tmp_path / "runs"), "--reps", "50"],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert json.loads(proc.stdout.strip().splitlines()[-1])["runs"] == 1
+    (tmp_path / "empty").mkdir()
+    proc = subprocess.run([sys.executable, "-m", "s2r_lightning.report", str(tmp_path / "empty")],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode != 0 and "no run directories" in proc.stderr
