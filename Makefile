@@ -19,7 +19,7 @@ ARGS ?=
 TRAIN_ARGS := task=$(TASK) agent=$(AGENT) setting=$(SETTING) seed=$(SEED) preset=$(PRESET) \
 	$(if $(STEPS),steps=$(STEPS)) $(if $(RUN_DIR),run_dir=$(RUN_DIR)) $(if $(RESUME),resume=$(RESUME)) $(ARGS)
 
-.PHONY: help install train eval report test test-all lint bench-env bench-replay bench-update bench-state bench-pixel clean-venv
+.PHONY: help install train eval report sweep test test-all lint bench-env bench-replay bench-update bench-state bench-pixel clean-venv
 
 help: ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-14s %s\n", $$1, $$2}'
@@ -37,6 +37,16 @@ install: $(STAMP) ## create .venv and install the project (+ dev tools)
 
 train: $(STAMP) ## train: make train TASK=cup_catch AGENT=s2r SETTING=default SEED=1 [STEPS= PRESET=smoke RESUME=last ARGS=...]
 	$(PY) -m s2r_lightning.train $(TRAIN_ARGS)
+
+TASKS ?= $(TASK)
+AGENTS ?= $(AGENT)
+SEEDS ?= 1-3
+LAUNCHER ?= basic
+# SEEDS=1-5 -> range(1,6); SEEDS=1,4,7 as is
+SEED_SWEEP = $(shell echo "$(SEEDS)" | awk -F- '{ if (NF == 2) print "range(" $$1 "," $$2 + 1 ")"; else print $$0 }')
+sweep: $(STAMP) ## one run per task x agent x seed: make sweep TASKS=cup_catch,walker_walk AGENTS=s2r,rad SEEDS=1-5 [LAUNCHER=local|slurm] [STEPS=]
+	$(PY) -m s2r_lightning.train -m task=$(TASKS) agent=$(AGENTS) "seed=$(SEED_SWEEP)" setting=$(SETTING) resume=auto \
+		$(if $(filter-out basic,$(LAUNCHER)),hydra/launcher=$(LAUNCHER)) $(if $(STEPS),steps=$(STEPS)) $(ARGS)
 
 RUNS ?= runs
 OUT ?=

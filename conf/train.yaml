@@ -14,7 +14,9 @@ defaults:
 
 seed: 1                      # run seed: networks, env task randomness (+rank offset), buffer sampler
 steps: 100000                # training budget in ENV steps, summed over all ranks (DMControl-100k)
-run_dir: runs/${task.name}/${agent.name}/${setting.name}/seed_${seed}  # everything the run writes
+# everything the run writes. In a -m sweep, the overrides other than task / agent / setting / seed
+# are appended (e.g. .../seed_1/agent.batch_size=256), so every job gets its own directory.
+run_dir: runs/${task.name}/${agent.name}/${setting.name}/seed_${seed}${s2r_sweep_suffix:}
 resume: null                 # null: new run (refused if run_dir holds checkpoints) | last | auto (newest loadable checkpoint, else afresh: for requeues) | a checkpoint path
 allow_config_change: false   # resume even if the checkpoint's task/agent/shapes differ (dangerous)
 
@@ -42,9 +44,12 @@ checkpoint:
 hydra:
   run:
     dir: .                   # the run directory is run_dir, created by us after validation
-  sweep:                     # -m sweeps: each job's run_dir already differs (seed, task, agent, ...)
-    dir: .
+  sweep:                     # -m sweeps: Hydra's multirun.yaml goes here, not into the current directory
+    dir: runs/_sweeps/${now:%Y-%m-%d_%H-%M-%S}
     subdir: .
   output_subdir: null        # no .hydra/ folder: run_dir/config.yaml holds the resolved config
   job:
     chdir: false
+    config:
+      override_dirname:      # what s2r_sweep_suffix appends: the overrides not already in the path
+        exclude_keys: [task, agent, setting, seed, run_dir, resume, preset, hydra/launcher, hydra.launcher, logger]

@@ -28,6 +28,28 @@ class ConfigError(ValueError):
     """A user-facing configuration error (printed as one line, exit code 2)."""
 
 
+def _sweep_suffix() -> str:
+    """'/<overrides>' for a job of a Hydra -m sweep (its override_dirname, without the keys the
+    run_dir path already holds), else ''. Jobs that differ in any override get their own run_dir."""
+    try:
+        from hydra.core.hydra_config import HydraConfig
+        from hydra.types import RunMode
+
+        if not HydraConfig.initialized():
+            return ""
+        hc = HydraConfig.get()
+        if hc.mode != RunMode.MULTIRUN:
+            return ""
+        name = str(hc.job.override_dirname)
+    except (ImportError, ValueError):  # no Hydra runtime (compose API, tests)
+        return ""
+    return f"/{name.replace('/', '_')}" if name else ""
+
+
+if not OmegaConf.has_resolver("s2r_sweep_suffix"):
+    OmegaConf.register_new_resolver("s2r_sweep_suffix", _sweep_suffix)
+
+
 def group_options(group: str) -> list[str]:
     """The selectable files of a config group (names starting with _ are internal bases)."""
     return sorted(p.stem for p in (CONF_DIR / group).glob("*.yaml") if not p.stem.startswith("_"))
@@ -46,6 +68,13 @@ def preprocess_argv(argv: Sequence[str]) -> list[str]:
         if value in options:
             out.append(arg)
             continue
+        if "," in value:  # a -m sweep over group options: each must have its config file
+            bad = [v for v in value.split(",") if v not in options]
+            if not bad:
+                out.append(arg)
+                continue
+            raise ConfigError(f"{group}={value!r}: {', '.join(map(repr, bad))} cannot be swept (no conf/{group}/ file); "
+                              f"allowed in a sweep: {', '.join(options)}; run other suite tasks one per command")
         if group == "task":
             from s2r_lightning.envs import resolve_task  # raises a one-line ValueError when unknown
 
