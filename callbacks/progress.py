@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import sys
 import time
+from collections import deque
 from typing import Any
 
 import lightning as L
@@ -36,45 +37,130 @@ class TrainEpisodeLogger(L.Callback):
         collector.finished.clear()
 
 
-class EnvStepProgress(L.Callback):
-    """A one-line progress report in env steps of the budget, with last return and rates.
+class RateWindow:
+    """Env steps per second over the last `window_s` seconds (the ETA's rate: a run's speed
+    changes after the random-action phase and with every evaluation, so a whole-run mean lies)."""
 
-    Writes a carriage-return line on a terminal and plain lines otherwise (CI logs).
+    def __init__(self, window_s: float = 120.0) -> None:
+        self.window_s = window_s
+        self._points: deque[tuple[float, int]] = deque()
+
+    def add(self, t: float, steps: int) -> None:
+        self._points.append((t, steps))
+        while len(self._points) > 2 and t - self._points[1][0] >= self.window_s:
+            self._points.popleft()
+
+    def rate(self) -> float | None:
+        if len(self._points) < 2:
+            return None
+        (t0, s0), (t1, s1) = self._points[0], self._points[-1]
+        return (s1 - s0) / (t1 - t0) if t1 > t0 else None
+
+
+def hms(seconds: float) -> str:
+    s = int(max(seconds, 0))
+    return f"{s // 3600}:{s % 3600 // 60:02d}:{s % 60:02d}"
+
+
+class EnvStepProgress(L.Callback):
+    """Progress in env steps of the budget: a TQDM bar on a terminal (Lightning's TQDMProgressBar,
+    driven by env steps instead of batches), plain lines otherwise (CI, batch logs). Both show the
+    windowed rate, elapsed time and ETA, updates, episodes and the last training return. Every
+    evaluation is one line (`eval at env step N: mean +- std`); the run ends with a summary line.
     """
 
-    def __init__(self, budget_env_steps: int, *, every_s: float = 2.0) -> None:
+    def __init__(self, budget_env_steps: int, *, every_s: float = 2.0, run_dir: str | None = None,
+                 window_s: float = 120.0, tty: bool | None = None) -> None:
         self.budget = budget_env_steps
         self.every_s = every_s
+        self.run_dir = run_dir
+        self.tty = sys.stdout.isatty() if tty is None else tty
+        self._window = RateWindow(window_s)
         self._t0 = 0.0
         self._last_print = 0.0
         self._last_return: float | None = None
+        self._bar: Any = None
+        self._evals_seen = 0
 
     def on_train_start(self, trainer: L.Trainer, pl_module: Any) -> None:
         self._t0 = time.perf_counter()
         self._steps0 = pl_module.counters.total_env_steps
+        self._window.add(self._t0, self._steps0)
+        if self.tty and trainer.is_global_zero:
+            from lightning.pytorch.callbacks.progress.tqdm_progress import Tqdm
+
+            self._bar = Tqdm(total=self.budget, initial=self._steps0, desc="env steps", unit="step",
+                             dynamic_ncols=True, file=sys.stdout, leave=True,
+                             # tqdm's own rate / ETA are whole-run means: ours (postfix) are windowed
+                             bar_format="{desc}: {percentage:3.0f}%|{bar}| {n_fmt}/{total_fmt} | {postfix}")
+        self._report_evals(trainer, pl_module)
 
     def on_train_batch_end(self, trainer: L.Trainer, pl_module: Any, outputs: Any, batch: Any, batch_idx: int) -> None:
         now = time.perf_counter()
         finished = trainer.datamodule.collector.finished
         if finished:
             self._last_return = finished[-1].episode_return
-        if trainer.is_global_zero and now - self._last_print >= self.every_s:
+        if not trainer.is_global_zero:
+            return
+        self._report_evals(trainer, pl_module)
+        if now - self._last_print >= self.every_s:
             self._last_print = now
-            self._print(pl_module, now, end="\r" if sys.stdout.isatty() else "\n")
+            self._window.add(now, pl_module.counters.total_env_steps)
+            self._show(pl_module, now)
 
     def on_train_end(self, trainer: L.Trainer, pl_module: Any) -> None:
-        if trainer.is_global_zero:
-            self._print(pl_module, time.perf_counter(), end="\n")
+        if not trainer.is_global_zero:
+            return
+        now = time.perf_counter()
+        self._window.add(now, pl_module.counters.total_env_steps)
+        self._report_evals(trainer, pl_module)
+        self._show(pl_module, now)
+        if self._bar is not None:
+            self._bar.close()
+        history = self._evaluation_history(trainer)
+        final = f"final eval {history[-1]['mean']:.1f} ± {history[-1]['std']:.1f} at env step {int(history[-1]['env_step'])}" if history else "no evaluation"
+        where = f" | run dir {self.run_dir}" if self.run_dir else ""
+        state = "stopped" if getattr(pl_module, "stop_requested", False) else "done"
+        print(f"{state}: {pl_module.counters.total_env_steps} env steps | {final} | wall {hms(now - self._t0)} "
+              f"(training time over all segments {hms(pl_module.elapsed_s())}){where}", flush=True)
 
-    def _print(self, pl_module: Any, now: float, *, end: str) -> None:
+    # ------------------------------------------------------------------ helpers
+    @staticmethod
+    def _evaluation_history(trainer: L.Trainer) -> list[dict[str, float]]:
+        from s2r_lightning.callbacks.evaluation import Evaluation
+
+        for cb in trainer.callbacks:
+            if isinstance(cb, Evaluation):
+                return cb.history
+        return []
+
+    def _report_evals(self, trainer: L.Trainer, pl_module: Any) -> None:
+        history = self._evaluation_history(trainer)
+        for h in history[self._evals_seen:]:
+            self._write(f"eval at env step {int(h['env_step'])}: {h['mean']:.1f} ± {h['std']:.1f}")
+        self._evals_seen = len(history)
+
+    def _write(self, line: str) -> None:
+        if self._bar is not None:
+            self._bar.write(line)
+        else:
+            print(line, flush=True)
+
+    def status(self, pl_module: Any, now: float) -> str:
         c = pl_module.counters
         t = c.total_env_steps
-        rate = (t - self._steps0) / max(now - self._t0, 1e-9)
+        rate = self._window.rate()
+        eta = hms((self.budget - t) / rate) if rate else "-"
         ret = "-" if self._last_return is None else f"{self._last_return:.1f}"
+        rate_s = f"{rate:.1f}" if rate is not None else "-"
+        return (f"updates {c.updates} | episodes {c.episodes} | last return {ret} | {rate_s} env steps/s "
+                f"| elapsed {hms(now - self._t0)} | ETA {eta}")
+
+    def _show(self, pl_module: Any, now: float) -> None:
+        t = pl_module.counters.total_env_steps
+        if self._bar is not None:
+            self._bar.update(t - self._bar.n)
+            self._bar.set_postfix_str(self.status(pl_module, now), refresh=True)
+            return
         pct = 100.0 * t / max(self.budget, 1)
-        print(
-            f"env steps {t}/{self.budget} ({pct:5.1f}%) | updates {c.updates} | episodes {c.episodes} "
-            f"| last return {ret} | {rate:.1f} env steps/s",
-            end=end,
-            flush=True,
-        )
+        print(f"env steps {t}/{self.budget} ({pct:5.1f}%) | {self.status(pl_module, now)}", flush=True)

@@ -174,13 +174,14 @@ def train(cfg: DictConfig) -> dict[str, Any]:
 def _train(cfg: DictConfig, early: EarlySignals) -> dict[str, Any]:
     validate(cfg)
     keep_freed_memory()  # CPU updates re-mapped their activations every step (see cpu_alloc.py)
-    if not cfg.logger.progress:  # quiet mode (CI): no Lightning banners either
-        logging.getLogger("lightning.pytorch").setLevel(logging.WARNING)
-        logging.getLogger("lightning.fabric").setLevel(logging.WARNING)
-        logging.getLogger("OpenGL").setLevel(logging.WARNING)
-        from absl import logging as absl_logging  # dm_control's backend banner
+    # No banners (accelerator listings, tips, GL / MuJoCo notices): our progress and eval lines
+    # say what a user needs; warnings still show.
+    logging.getLogger("lightning.pytorch").setLevel(logging.WARNING)
+    logging.getLogger("lightning.fabric").setLevel(logging.WARNING)
+    logging.getLogger("OpenGL").setLevel(logging.WARNING)
+    from absl import logging as absl_logging  # dm_control's backend banner
 
-        absl_logging.set_verbosity(absl_logging.WARNING)
+    absl_logging.set_verbosity(absl_logging.WARNING)
     start = _start(cfg)
     ckpt_path = start.checkpoint
     resume_step = _resume_state(cfg, ckpt_path) if ckpt_path is not None else None
@@ -220,7 +221,7 @@ def _train(cfg: DictConfig, early: EarlySignals) -> dict[str, Any]:
     )
     callbacks: list[L.Callback] = []
     if cfg.logger.progress:
-        callbacks.append(EnvStepProgress(int(cfg.steps), every_s=float(cfg.logger.progress_every_s)))
+        callbacks.append(EnvStepProgress(int(cfg.steps), every_s=float(cfg.logger.progress_every_s), run_dir=str(cfg.run_dir)))
     callbacks += [
         TrainEpisodeLogger(),
         TargetEMA(critic_tau=cfg.agent.critic_tau, encoder_tau=cfg.agent.encoder_tau,

@@ -1,0 +1,37 @@
+"""The console: env-step progress with a windowed rate and ETA, one line per evaluation, a summary."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from cfg import TINY
+from s2r_lightning.callbacks.progress import RateWindow, hms
+
+
+def test_rate_window_forgets_old_points() -> None:
+    w = RateWindow(window_s=10.0)
+    assert w.rate() is None
+    w.add(0.0, 0)
+    w.add(5.0, 50)      # 10 steps/s
+    w.add(20.0, 1050)   # the point at t=0 is now more than a window older than the next one: dropped
+    w.add(25.0, 1400)
+    assert w.rate() == pytest.approx((1400 - 50) / (25.0 - 5.0))  # spans >= 10 s, not the whole run
+    assert hms(3725.2) == "1:02:05" and hms(-3) == "0:00:00"
+
+
+def test_cli_prints_progress_eval_lines_and_a_summary(tmp_path: Path) -> None:
+    run_dir = tmp_path / "run"
+    args = [a for a in TINY if not a.startswith("logger.progress")] + ["logger.progress=true", "logger.progress_every_s=0.01"]
+    proc = subprocess.run([sys.executable, "-m", "s2r_lightning.train", *args, "agent=rad", f"run_dir={run_dir}"],
+                          cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    lines = proc.stdout.splitlines()
+    assert [ln.split(":")[0] for ln in lines if ln.startswith("eval at")] == [f"eval at env step {s}" for s in (0, 80, 160)]
+    progress = [ln for ln in lines if ln.startswith("env steps ")]
+    assert progress and all("ETA" in ln and "elapsed" in ln for ln in progress)
+    assert lines[-1].startswith("done: 160 env steps | final eval") and str(run_dir) in lines[-1]
+    noise = ("GPU available", "TPU available", "Tip:", "litlogger", "OpenGL_accelerate", "MuJoCo library version")
+    assert not [ln for ln in (proc.stdout + proc.stderr).splitlines() if any(n in ln for n in noise)]
