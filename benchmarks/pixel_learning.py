@@ -26,9 +26,10 @@ section between `<!-- pixel_learning:begin -->` and `<!-- pixel_learning:end -->
 table and the PNG's path (the rest of the file is left alone); `--png` draws one panel per task
 (mean +- s.e. over seeds per agent / precision, published 100k scores marked).
 
-`--quick`: the pipeline check (under a minute on 2 cores): RAD on cartpole_swingup, 2000 env steps,
-100 random policy steps, evaluations at 0, 1000 and 2000 (2 episodes). Same network and batch
-sizes per update; scores mean nothing. It writes under runs/bench_pixel_quick, never to docs/.
+`--quick`: the pipeline check (about a minute on 2 quiet cores): RAD on cartpole_swingup, 800 env
+steps in episodes of 400, 50 random policy steps (so 51 updates), evaluations at 0 and 800 (one
+episode). Same network and batch sizes per update; scores mean nothing. It writes under
+runs/bench_pixel_quick, never to docs/.
 
     python benchmarks/pixel_learning.py [--quick] [--tasks cartpole_swingup] [--agents rad s2r]
         [--seeds 1] [--precision bf16-mixed] [--steps 100000] [--out runs/bench_pixel]
@@ -74,7 +75,7 @@ GOALS: dict[tuple[str, str], float] = {
     ("rad", "cartpole_swingup"): 700.0, ("s2r", "cartpole_swingup"): 800.0,
     ("rad", "cup_catch"): 800.0, ("s2r", "cup_catch"): 900.0,
 }  # fmt: skip
-QUICK = {"steps": 2000, "eval_every": 1000, "episodes": 2, "init_steps": 100}
+QUICK = {"steps": 800, "eval_every": 800, "episodes": 1, "init_steps": 50, "episode_length": 400}
 
 
 @dataclass
@@ -113,7 +114,7 @@ def cli_args(run: Run, a: argparse.Namespace) -> list[str]:
         "logger.progress_every_s=300",
     ]  # fmt: skip
     if a.quick:
-        args.append(f"agent.init_steps={QUICK['init_steps']}")
+        args += [f"agent.init_steps={QUICK['init_steps']}", f"env.episode_length={QUICK['episode_length']}"]
     return args + list(a.set)
 
 
@@ -260,13 +261,20 @@ def plot(runs: list[Run], png: Path, title: str) -> None:
 
 
 def cpu_model() -> str:
+    """The CPU's model name plus the flags that set pixel-update speed (the VM's name is often
+    generic, e.g. "Intel(R) Xeon(R) Processor": the AMX / AVX-512 flags tell the kinds apart)."""
+    name, flags = platform.processor() or "unknown", set()
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
+            if line.startswith("model name") and name in ("unknown", platform.processor()):
+                name = line.split(":", 1)[1].strip()
+            elif line.startswith("flags"):
+                flags = set(line.split(":", 1)[1].split())
+                break
     except OSError:
         pass
-    return platform.processor() or "unknown"
+    shown = [f for f in ("amx_bf16", "avx512_bf16", "avx512f") if f in flags]
+    return f"{name} ({', '.join(shown) if shown else 'no AVX-512'})"
 
 
 def table(summary: dict[str, Any], steps: int) -> list[str]:
