@@ -55,6 +55,7 @@ class Evaluation(L.Callback):
         episodes: int = 10,
         video_dir: str | Path | None = None,
         video_fps: int = 30,
+        csv_path: str | Path | None = None,
     ) -> None:
         if every < 1 or episodes < 1:
             raise ValueError(f"eval.every ({every}) and eval.episodes ({episodes}) must be >= 1")
@@ -63,6 +64,7 @@ class Evaluation(L.Callback):
         self.episodes = episodes
         self.video_dir = Path(video_dir) if video_dir is not None else None
         self.video_fps = video_fps
+        self.csv_path = Path(csv_path) if csv_path is not None else None
         self._env: Any = None
         self._last_eval_step = -1
         self.history: list[dict[str, float]] = []
@@ -105,7 +107,42 @@ class Evaluation(L.Callback):
                     writer._get_file_writer().add_summary(tensorboard_gif("eval/video", frames, self.video_fps), env_step)
         self.history.append({"env_step": float(env_step), **result})
         self._last_eval_step = env_step
+        if self.csv_path is not None:
+            self._append_csv(env_step, returns, pl_module)
         return result
+
+    def _append_csv(self, env_step: int, returns: list[float], pl_module: Any) -> None:
+        """eval.csv: one dense row per evaluation (every episode's return, too), beside metrics.csv.
+        A resumed run drops the rows past its checkpoint (`truncate_csv`) and appends."""
+        import csv
+
+        new = not self.csv_path.exists()
+        self.csv_path.parent.mkdir(parents=True, exist_ok=True)
+        with self.csv_path.open("a", newline="") as f:
+            w = csv.writer(f)
+            if new:
+                w.writerow(["env_step", "updates", "episodes", "return_mean", "return_std", "return_min",
+                            "return_max", "n_episodes", "returns", "elapsed_s"])
+            c = pl_module.counters
+            elapsed = pl_module.elapsed_s() if hasattr(pl_module, "elapsed_s") else float("nan")
+            w.writerow([env_step, c.updates, c.episodes, f"{np.mean(returns):.6g}", f"{np.std(returns):.6g}",
+                        f"{np.min(returns):.6g}", f"{np.max(returns):.6g}", len(returns),
+                        " ".join(f"{r:.6g}" for r in returns), f"{elapsed:.3f}"])
+
+    def truncate_csv(self, keep_until_env_step: int) -> None:
+        """On resume: keep eval.csv rows up to the checkpoint's env step (the rest is redone)."""
+        if self.csv_path is None or not self.csv_path.exists():
+            return
+        lines = self.csv_path.read_text().splitlines(keepends=True)
+        kept = lines[:1]
+        for line in lines[1:]:
+            head = line.split(",", 1)[0]
+            if not head.strip().isdigit() or int(head) > keep_until_env_step or not line.endswith("\n"):
+                break
+            kept.append(line)
+        tmp = self.csv_path.with_suffix(".csv.tmp")
+        tmp.write_text("".join(kept))
+        tmp.replace(self.csv_path)
 
     def _due(self, pl_module: Any) -> bool:
         t = pl_module.counters.total_env_steps

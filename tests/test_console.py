@@ -35,3 +35,24 @@ def test_cli_prints_progress_eval_lines_and_a_summary(tmp_path: Path) -> None:
     assert lines[-1].startswith("done: 160 env steps | final eval") and str(run_dir) in lines[-1]
     noise = ("GPU available", "TPU available", "Tip:", "litlogger", "OpenGL_accelerate", "MuJoCo library version")
     assert not [ln for ln in (proc.stdout + proc.stderr).splitlines() if any(n in ln for n in noise)]
+
+
+def test_eval_csv_tensorboard_hparams_and_no_counter_curves(tmp_path: Path) -> None:
+    import csv
+
+    from cfg import compose_cfg
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    from s2r_lightning.train import train
+
+    run_dir = tmp_path / "run"
+    train(compose_cfg([*TINY, "agent=rad", f"run_dir={run_dir}", "eval.episodes=2"]))
+    with (run_dir / "eval.csv").open(newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert [int(r["env_step"]) for r in rows] == [0, 80, 160]
+    assert all(len(r["returns"].split()) == 2 and int(r["n_episodes"]) == 2 for r in rows)
+    acc = EventAccumulator(str(run_dir / "tensorboard"))
+    acc.Reload()
+    tags = acc.Tags()["scalars"]
+    assert "eval/episode_return" in tags and not {"env_step", "updates", "episodes"} & set(tags)
+    assert (run_dir / "tensorboard" / "hparams.yaml").read_text().count("agent.critic_lr") == 1

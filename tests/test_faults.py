@@ -225,6 +225,14 @@ def test_resume_truncates_a_damaged_metrics_tail(finished: Path, tmp_path: Path)
 
     assert metric_rows(run_dir) == metric_rows(finished)  # the same rows as the uninterrupted run
 
+    def evals(d: Path) -> list[tuple[str, str]]:  # eval.csv: rows past the checkpoint dropped, then redone
+        import csv
+
+        with (d / "eval.csv").open(newline="") as f:
+            return [(r["env_step"], r["returns"]) for r in csv.DictReader(f)]
+
+    assert evals(run_dir) == evals(finished) and [s for s, _ in evals(run_dir)] == ["0", "80", "160"]
+
 
 def test_read_vouched_rows_stops_at_the_first_damaged_row(tmp_path: Path) -> None:
     from s2r_lightning.loggers import read_vouched_rows

@@ -11,7 +11,7 @@ import os
 from typing import Any
 
 from lightning.fabric.loggers.logger import rank_zero_experiment
-from lightning.pytorch.loggers import CSVLogger
+from lightning.pytorch.loggers import CSVLogger, TensorBoardLogger
 from lightning.pytorch.loggers.csv_logs import ExperimentWriter
 
 
@@ -81,3 +81,30 @@ class RunCSVLogger(CSVLogger):
         if self._experiment is None:
             self._experiment = _ContinuingWriter(self.log_dir, self._keep_until)
         return self._experiment
+
+
+#: columns every CSV row carries as its x-axis and context; as TensorBoard scalars they would only
+#: draw straight lines against themselves
+COUNTER_KEYS = ("env_step", "updates", "episodes")
+
+
+class RunTensorBoardLogger(TensorBoardLogger):
+    """TensorBoard with env steps as the x-axis: the counters are not logged as curves, and the
+    resolved run config is written once as hparams (flattened keys)."""
+
+    def log_metrics(self, metrics: dict[str, float], step: int | None = None) -> None:
+        super().log_metrics({k: v for k, v in metrics.items() if k not in COUNTER_KEYS}, step=step)
+
+
+def flat_hparams(config: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    """{"agent.critic_lr": 0.001, ...}: nested run config -> TensorBoard-friendly scalars / strings."""
+    out: dict[str, Any] = {}
+    for k, v in config.items():
+        key = f"{prefix}{k}"
+        if isinstance(v, dict):
+            out.update(flat_hparams(v, key + "."))
+        elif isinstance(v, bool | int | float | str) or v is None:
+            out[key] = "null" if v is None else v
+        else:
+            out[key] = str(v)
+    return out

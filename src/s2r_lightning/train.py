@@ -98,9 +98,7 @@ def _resume_state(cfg: DictConfig, ckpt_path: Path) -> int:
 
 
 def _loggers(cfg: DictConfig, resume_step: int | None) -> list[Any]:
-    from lightning.pytorch.loggers import TensorBoardLogger
-
-    from s2r_lightning.loggers import RunCSVLogger
+    from s2r_lightning.loggers import RunCSVLogger, RunTensorBoardLogger
 
     loggers: list[Any] = []
     if cfg.logger.csv:
@@ -108,7 +106,7 @@ def _loggers(cfg: DictConfig, resume_step: int | None) -> list[Any]:
     if cfg.logger.tensorboard:
         # purge_step: TensorBoard hides events a killed run wrote after its last checkpoint.
         extra = {"purge_step": resume_step + 1} if resume_step is not None else {}
-        loggers.append(TensorBoardLogger(save_dir=cfg.run_dir, name="tensorboard", version="", default_hp_metric=False, **extra))
+        loggers.append(RunTensorBoardLogger(save_dir=cfg.run_dir, name="tensorboard", version="", default_hp_metric=False, **extra))
     return loggers
 
 
@@ -218,6 +216,7 @@ def _train(cfg: DictConfig, early: EarlySignals) -> dict[str, Any]:
         lambda: build.make_env(cfg, seed=int(cfg.seed) + int(cfg.eval.seed_offset), split="eval"),
         every=int(cfg.eval.every), episodes=int(cfg.eval.episodes),
         video_dir=run_dir / "videos" if cfg.eval.video else None,
+        csv_path=run_dir / "eval.csv" if cfg.logger.csv else None,
     )
     callbacks: list[L.Callback] = []
     if cfg.logger.progress:
@@ -253,6 +252,14 @@ def _train(cfg: DictConfig, early: EarlySignals) -> dict[str, Any]:
             rundir.abandon_outputs(run_dir)
         if ckpt_path is None:
             (run_dir / "config.yaml").write_text(build.resolved_yaml(cfg))
+        elif resume_step is not None:
+            evaluation.truncate_csv(resume_step)  # rows a killed process wrote after its checkpoint
+        if ckpt_path is None:  # the resolved config as TensorBoard hparams, once per run
+            from s2r_lightning.loggers import RunTensorBoardLogger, flat_hparams
+
+            for logger in trainer.loggers:
+                if isinstance(logger, RunTensorBoardLogger):
+                    logger.log_hyperparams(flat_hparams(OmegaConf.to_container(cfg, resolve=True)))
     with warnings.catch_warnings():
         # An env-interaction stream lives in the main process by design (num_workers=0).
         warnings.filterwarnings("ignore", message=".*does not have many workers.*")
