@@ -56,3 +56,12 @@ def test_eval_csv_tensorboard_hparams_and_no_counter_curves(tmp_path: Path) -> N
     tags = acc.Tags()["scalars"]
     assert "eval/episode_return" in tags and not {"env_step", "updates", "episodes"} & set(tags)
     assert (run_dir / "tensorboard" / "hparams.yaml").read_text().count("agent.critic_lr") == 1
+
+
+def test_help_offers_only_user_choices(tmp_path: Path) -> None:
+    proc = subprocess.run([sys.executable, "-m", "s2r_lightning.train", "--help"], cwd=tmp_path,
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0
+    assert "_base" not in proc.stdout and "generic" not in proc.stdout
+    assert "s2r_ema_targets" in proc.stdout and "any dm_control domain_task" in proc.stdout
+    assert not list(tmp_path.iterdir())  # --help writes nothing

@@ -55,6 +55,24 @@ def group_options(group: str) -> list[str]:
     return sorted(p.stem for p in (CONF_DIR / group).glob("*.yaml") if not p.stem.startswith("_"))
 
 
+#: group options that exist for the machinery, not to be chosen by name
+HIDDEN_OPTIONS = {"task": {"generic"}}
+
+
+def help_text() -> str:
+    """`--help`: the choices a user can make (not the internal `_base` / `generic` files)."""
+    lines = ["usage: python -m s2r_lightning.train [group=option ...] [key=value ...] [-m for a sweep]", "",
+             "Config groups (group=option):"]
+    for group in GROUPS:
+        options = [o for o in group_options(group) if o not in HIDDEN_OPTIONS.get(group, set())]
+        extra = " | any dm_control domain_task (e.g. hopper_stand)" if group == "task" else ""
+        lines.append(f"  {group:8s} {', '.join(options)}{extra}")
+    lines += ["", "Any key can be overridden (agent.batch_size=256, steps=500000); every key is commented in",
+              f"{CONF_DIR}. Print the resolved config: --cfg job. Hydra's own help: --hydra-help.",
+              "Units: steps / eval.every / checkpoint.every in ENV steps; agent.init_steps in POLICY steps."]
+    return "\n".join(lines)
+
+
 def preprocess_argv(argv: Sequence[str]) -> list[str]:
     """Check group choices; map `task=<domain_task>` without a file to `task=generic task.name=...`."""
     out: list[str] = []

@@ -299,6 +299,11 @@ def _hydra_entry() -> None:
 
 
 def main() -> None:
+    if any(a in ("--help", "-h") for a in sys.argv[1:]):
+        from s2r_lightning.config import help_text
+
+        print(help_text())
+        return
     try:
         sys.argv[1:] = preprocess_argv(sys.argv[1:])
         _hydra_entry()
