@@ -46,7 +46,6 @@ import csv
 import json
 import math
 import os
-import platform
 import shutil
 import statistics
 import subprocess
@@ -127,7 +126,7 @@ def read_run(run: Run) -> None:
 
         cfg = OmegaConf.load(config)
         run.action_repeat = int(cfg.task.action_repeat) if cfg.task.action_repeat else None
-        run.precision = str(cfg.trainer.get("precision", run.precision))
+        run.precision = str(OmegaConf.select(cfg, "trainer.precision", default=run.precision))
     if not metrics.is_file():
         return
     evals: dict[float, tuple[float, float]] = {}
@@ -226,7 +225,8 @@ def plot(runs: list[Run], png: Path, title: str) -> None:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    import numpy as np
+
+    from s2r_lightning.report import mean_se_curve
 
     tasks = sorted({r.task for r in runs})
     fig, axes = plt.subplots(1, len(tasks), figsize=(6.0 * len(tasks), 4.3), squeeze=False)
@@ -237,9 +237,7 @@ def plot(runs: list[Run], png: Path, title: str) -> None:
             xs = sorted({x for c in curves for x in c})
             if not xs:
                 continue
-            ys = [[c[x] for c in curves if x in c] for x in xs]
-            mean = np.array([np.mean(y) for y in ys])
-            se = np.array([np.std(y, ddof=1) / math.sqrt(len(y)) if len(y) > 1 else 0.0 for y in ys])
+            mean, se = mean_se_curve(curves, xs)
             _, agent, prec = key.split("/")
             ax.plot(xs, mean, color=f"C{i}", lw=2, marker="o", ms=3, label=f"{agent} {prec} ({len(curves)} seed(s))")
             ax.fill_between(xs, mean - se, mean + se, color=f"C{i}", alpha=0.2, lw=0)
@@ -261,20 +259,9 @@ def plot(runs: list[Run], png: Path, title: str) -> None:
 
 
 def cpu_model() -> str:
-    """The CPU's model name plus the flags that set pixel-update speed (the VM's name is often
-    generic, e.g. "Intel(R) Xeon(R) Processor": the AMX / AVX-512 flags tell the kinds apart)."""
-    name, flags = platform.processor() or "unknown", set()
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name") and name in ("unknown", platform.processor()):
-                name = line.split(":", 1)[1].strip()
-            elif line.startswith("flags"):
-                flags = set(line.split(":", 1)[1].split())
-                break
-    except OSError:
-        pass
-    shown = [f for f in ("amx_bf16", "avx512_bf16", "avx512f") if f in flags]
-    return f"{name} ({', '.join(shown) if shown else 'no AVX-512'})"
+    from s2r_lightning.machine import cpu_label
+
+    return cpu_label()
 
 
 def table(summary: dict[str, Any], steps: int) -> list[str]:

@@ -83,6 +83,7 @@ from s2r_lightning.config import CONF_DIR, preprocess_argv
 from s2r_lightning.counters import Counters
 from s2r_lightning.cpu_alloc import keep_freed_memory
 from s2r_lightning.data.replay import ReplayBatch
+from s2r_lightning.machine import cpu_info
 from s2r_lightning.module import SACModule
 from s2r_lightning.nets.encoder import PixelEncoder
 
@@ -414,23 +415,6 @@ def _ms(xs: list[float]) -> float:
     return statistics.median(xs) * 1e3
 
 
-def cpu_info() -> dict[str, Any]:
-    """The CPU's model and the flags that decide bf16 speed (AMX / AVX512-BF16 / AVX-512)."""
-    model, flags = "unknown", set()
-    try:
-        for line in open("/proc/cpuinfo"):
-            if line.startswith("model name") and model == "unknown":
-                model = line.split(":", 1)[1].strip()
-            elif line.startswith("flags"):
-                flags = set(line.split(":", 1)[1].split())
-                break
-    except OSError:
-        pass
-    wanted = ("avx2", "avx512f", "avx512_bf16", "amx_bf16", "amx_tile", "amx_int8")
-    return {"model": model, "flags": [f for f in wanted if f in flags],
-            "mkldnn_bf16": bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())}
-
-
 def grad_cosines(name: str, cfg: DictConfig, seed: int) -> dict[str, float]:
     """One update from the same state in both precisions: cosine per (loss, parameter group)."""
     from s2r_lightning import precision
@@ -506,7 +490,7 @@ def run(names: list[str], plan: Plan, quick: bool, threads: int, seed: int, bf16
         "ms_per_update_by_precision": {"32-true": ms, **({"bf16-mixed": ms_bf16} if ms_bf16 else {})},
         "bf16_over_fp32": {n: ms_bf16[n] / ms[n] for n in ms_bf16},
         "grad_cosine_bf16_vs_fp32": {n: grad_cosines(n, cfgs[n], seed) for n in agents_bf16},
-        "cpu": cpu_info(),
+        "cpu": cpu_info(),  # s2r_lightning.machine
         "lightning_ms_per_update": lms,
         "encoder_fwd_bwd_ms": fb_ms,
         "encoder_fwd_ms": fwd_ms,

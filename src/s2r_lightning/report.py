@@ -135,10 +135,18 @@ def table_lines(summary: dict[str, Any], columns: list[int]) -> list[str]:
     return lines
 
 
-def plot_curves(ax: Any, runs: list[RunRecord], task: str, columns: list[int]) -> None:
-    """One task's panel: mean +- s.e. over seeds per (agent, setting), published points marked."""
+def mean_se_curve(curves: list[dict[float, float]], xs: list[float]) -> tuple[Any, Any]:
+    """Mean and standard error over the curves that have each x (one curve: s.e. 0)."""
     import numpy as np
 
+    ys = [[c[x] for c in curves if x in c] for x in xs]
+    mean = np.array([np.mean(y) for y in ys])
+    se = np.array([np.std(y, ddof=1) / math.sqrt(len(y)) if len(y) > 1 else 0.0 for y in ys])
+    return mean, se
+
+
+def plot_curves(ax: Any, runs: list[RunRecord], task: str, columns: list[int]) -> None:
+    """One task's panel: mean +- s.e. over seeds per (agent, setting), published points marked."""
     pub = published()["scores"]
     groups = sorted({(r.agent, r.setting) for r in runs if r.task == task})
     for i, (agent, setting) in enumerate(groups):
@@ -146,9 +154,7 @@ def plot_curves(ax: Any, runs: list[RunRecord], task: str, columns: list[int]) -
         xs = sorted({x for c in curves for x in c})
         if not xs:
             continue
-        ys = [[c[x] for c in curves if x in c] for x in xs]
-        mean = np.array([np.mean(y) for y in ys])
-        se = np.array([np.std(y, ddof=1) / math.sqrt(len(y)) if len(y) > 1 else 0.0 for y in ys])
+        mean, se = mean_se_curve(curves, xs)
         label = agent if setting == "default" else f"{agent} ({setting})"
         ax.plot(xs, mean, color=f"C{i}", lw=2, label=f"{label}, {len(curves)} seed(s)")
         ax.fill_between(xs, mean - se, mean + se, color=f"C{i}", alpha=0.2, lw=0)

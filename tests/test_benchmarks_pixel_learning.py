@@ -1,0 +1,48 @@
+"""benchmarks/pixel_learning.py's bookkeeping: finals at the budget, goals, the docs section."""
+
+from __future__ import annotations
+
+import importlib.util
+import sys
+from pathlib import Path
+
+import pytest
+from test_report import fake_run
+
+_PATH = Path(__file__).resolve().parents[1] / "benchmarks" / "pixel_learning.py"
+
+
+@pytest.fixture(scope="module")
+def pl():
+    spec = importlib.util.spec_from_file_location("pixel_learning", _PATH)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules["pixel_learning"] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_summary_finals_goals_and_unfinished_runs(pl, tmp_path: Path) -> None:
+    done = fake_run(tmp_path, "cartpole_swingup", "rad", 1, {0: 20.0, 50000: 300.0, 100000: 750.0})
+    short = fake_run(tmp_path, "cartpole_swingup", "s2r", 1, {0: 60.0, 50000: 420.0})
+    runs = []
+    for d, agent in ((done, "rad"), (short, "s2r")):
+        run = pl.Run("cartpole_swingup", agent, "bf16-mixed", 1, d)
+        pl.read_run(run)
+        runs.append(run)
+    assert pl.final(runs[0], 100000) == 750.0 and pl.final(runs[1], 100000) is None
+    summary = pl.summarise(runs, 100000)
+    rad, s2r = summary["cartpole_swingup/rad/bf16-mixed"], summary["cartpole_swingup/s2r/bf16-mixed"]
+    assert rad["goal_met"] is True and rad["published"] == (828.0, 27.0)
+    assert not s2r["complete"] and "final_mean" not in s2r and s2r["best"] == {1: 420.0}
+    lines = pl.table(summary, 100000)
+    assert any("750 ± 0" in ln and "met" in ln for ln in lines) and any("not reached" in ln for ln in lines)
+
+
+def test_docs_section_is_replaced_in_place(pl, tmp_path: Path) -> None:
+    doc = tmp_path / "b.md"
+    doc.write_text(f"# head\n\n{pl.BEGIN}\nold\n{pl.END}\n\n## tail\n")
+    pl.write_docs(doc, ["new table"])
+    assert doc.read_text() == f"# head\n\n{pl.BEGIN}\nnew table\n{pl.END}\n\n## tail\n"
+    fresh = tmp_path / "c.md"
+    pl.write_docs(fresh, ["x"])
+    assert fresh.read_text().strip().endswith(pl.END)
