@@ -391,3 +391,24 @@ def test_the_non_finite_message_names_the_checkpoint_left_or_says_there_is_none(
     (tmp_path / "checkpoints" / "last.ckpt").write_bytes(b"x")
     msg = nonfinite_message(err, tmp_path)
     assert msg.startswith("error: non-finite critic_loss at env step 96") and str(tmp_path / "checkpoints" / "last.ckpt") in msg
+
+
+def test_a_double_ctrl_c_leaves_a_directory_that_resume_auto_continues(tmp_path: Path) -> None:
+    import signal
+    import time
+
+    run_dir = tmp_path / "run"
+    args = [*ARGS, "steps=4000", "checkpoint.every=100000", f"run_dir={run_dir}"]  # no checkpoint before the kill
+    proc = subprocess.Popen([sys.executable, "-m", "s2r_lightning.train", *args], cwd=tmp_path,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 120
+    while not (run_dir / "metrics.csv").exists() and proc.poll() is None and time.time() < deadline:
+        time.sleep(0.02)
+    proc.send_signal(signal.SIGINT)
+    time.sleep(0.05)
+    proc.send_signal(signal.SIGINT)  # the second one stops at once (KeyboardInterrupt)
+    proc.communicate(timeout=120)
+    assert proc.returncode != 0 and not (run_dir / "checkpoints" / "last.ckpt").exists()
+    again = cli(run_dir, "resume=auto", cwd=tmp_path)
+    assert again.returncode == 0, again.stderr[-2000:]
+    assert rundir.loadable(run_dir / "checkpoints" / "last.ckpt")

@@ -2,6 +2,12 @@
 
 Also tracks non-finite losses without a per-update host sync: each watched loss keeps, on the
 device, the env step at which it first went non-finite; `flush()` raises if any did.
+
+Why not torchmetrics' MeanMetric here: its `compute()` is one host sync (and under DDP one
+all-reduce) per metric, and an update logs 20-40 metrics; this accumulator stacks every mean into
+one tensor and moves it to the host once per row. The logged training metrics are rank 0's (each
+rank's losses are of its own batch; parameters are identical across ranks). A cross-rank mean of
+the training metrics is a candidate for a later change (one all_reduce of the stacked tensor).
 """
 
 from __future__ import annotations
