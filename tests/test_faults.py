@@ -294,6 +294,7 @@ def test_budget_not_a_multiple_of_the_action_repeat_is_said(tmp_path: Path) -> N
         (["agent.share_next_crop=0"], "agent.share_next_crop"),
         (["task.name={a:1}"], "task.name"),
         (["logger.progress_every_s=0"], "logger.progress_every_s"),
+        (["agent.log_prob_correction=none"], "agent.log_prob_correction"),
     ],
 )
 def test_bad_values_are_refused_before_anything_runs(overrides: list[str], key: str) -> None:

@@ -8,6 +8,9 @@ num_filters: 32              # filters per conv layer
 hidden_dim: 1024             # actor / critic MLP width (2 hidden layers)
 log_std_min: -10.0           # actor log-std lower bound (tanh-squashed into [min, max])
 log_std_max: 2.0             # actor log-std upper bound
+# tanh log-prob correction: exact (2 (log 2 - u - softplus(-2u))) | rad (RAD's log(relu(1 - tanh^2) + 1e-6),
+# capped at 13.8 nats per dim: saturated actions look more entropic; an ablation, see docs/benchmarks.md)
+log_prob_correction: exact
 # augmentation (views of each sampled transition; view 1 feeds the RL losses)
 augment: crop                # crop (random crop, the paper's) | translate (RAD) | identity (none)
 crop_size: 84                # encoder input size: crop output, or the translate canvas (e.g. 108)

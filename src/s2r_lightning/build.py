@@ -79,6 +79,7 @@ def hyper(cfg: DictConfig) -> SACHyper:
         aux_lr=a.aux.get("lr", 1e-3), aux_beta=a.aux.get("beta1", 0.9),
         actor_update_freq=a.actor_update_freq, log_std_min=a.log_std_min, log_std_max=a.log_std_max,
         augment=a.augment, crop_size=encoder_size(cfg), share_next_crop=a.share_next_crop,
+        log_prob_correction=a.get("log_prob_correction", "exact"),
     )
 
 

@@ -225,6 +225,7 @@ def validate(cfg: DictConfig) -> None:
                "a float in [0, 1]" if hi_ok else "a float in [0, 1)")
     for k in ("critic_tau", "encoder_tau"):
         _check(cfg, a + k, lambda v: _num(v) and 0 < v <= 1, "a float in (0, 1]")
+    _check(cfg, a + "log_prob_correction", _choice("exact", "rad"), "exact, rad")
     lo_std = _check(cfg, a + "log_std_min", _num, "a finite float")
     _check(cfg, a + "log_std_max", lambda v: _num(v) and v > lo_std, f"a finite float > agent.log_std_min ({lo_std})")
     _check(cfg, a + "image_size", lambda v: v is None or _int(16)(v), "null or an integer >= 16")

@@ -55,6 +55,7 @@ class SACHyper:
     augment: str = "crop"  # crop | translate | identity
     crop_size: int = 84  # size the encoder sees (crop output, or the translate canvas)
     share_next_crop: bool = False
+    log_prob_correction: str = "exact"  # exact | rad (RAD's capped tanh correction, an ablation)
 
 
 @contextmanager
@@ -111,6 +112,7 @@ class SACModule(L.LightningModule):
         self.actor = Actor(
             encoder.feature_dim, action_dim, hidden_dim=hp.hidden_dim,
             log_std_min=hp.log_std_min, log_std_max=hp.log_std_max,
+            log_prob_correction=hp.log_prob_correction,
         )
         self.log_alpha = nn.Parameter(torch.tensor(float(np.log(hp.init_temperature))))
         self.target_entropy = -float(action_dim)

@@ -10,16 +10,25 @@ from torch import nn
 
 from s2r_lightning.nets.mlp import mlp
 
+LOG_PROB_CORRECTIONS = ("exact", "rad")
 
-def squashed_gaussian_log_prob(noise: torch.Tensor, log_std: torch.Tensor, pre_tanh: torch.Tensor) -> torch.Tensor:
+
+def squashed_gaussian_log_prob(
+    noise: torch.Tensor, log_std: torch.Tensor, pre_tanh: torch.Tensor, correction: str = "exact"
+) -> torch.Tensor:
     """log pi(a|s) of a = tanh(mu + std * noise). (B, A) inputs -> (B, 1).
 
-    The tanh correction uses log(1 - tanh(x)^2) = 2 (log 2 - x - softplus(-2x)), which stays
-    finite where 1 - tanh(x)^2 underflows (RAD's `+ 1e-6` form biases it instead).
+    correction "exact": log(1 - tanh(x)^2) = 2 (log 2 - x - softplus(-2x)), finite where
+    1 - tanh(x)^2 underflows. "rad": RAD / CURL / SAC-AE's log(relu(1 - tanh(x)^2) + 1e-6), which
+    caps the correction at -log(1e-6) = 13.8 nats per dimension, so saturated actions look more
+    entropic than they are (kept as an ablation: it changes what the temperature sees).
     """
     gauss = (-0.5 * noise.pow(2) - log_std).sum(-1, keepdim=True) - 0.5 * math.log(2 * math.pi) * noise.size(-1)
-    correction = (2.0 * (math.log(2.0) - pre_tanh - F.softplus(-2.0 * pre_tanh))).sum(-1, keepdim=True)
-    return gauss - correction
+    if correction == "rad":
+        log_det = torch.log(F.relu(1.0 - torch.tanh(pre_tanh).pow(2)) + 1e-6)
+    else:
+        log_det = 2.0 * (math.log(2.0) - pre_tanh - F.softplus(-2.0 * pre_tanh))
+    return gauss - log_det.sum(-1, keepdim=True)
 
 
 class Actor(nn.Module):
@@ -36,8 +45,12 @@ class Actor(nn.Module):
         hidden_dim: int = 1024,
         log_std_min: float = -10.0,
         log_std_max: float = 2.0,
+        log_prob_correction: str = "exact",
     ) -> None:
         super().__init__()
+        if log_prob_correction not in LOG_PROB_CORRECTIONS:
+            raise ValueError(f"log_prob_correction={log_prob_correction!r} is invalid; allowed: {', '.join(LOG_PROB_CORRECTIONS)}")
+        self.log_prob_correction = log_prob_correction
         self.trunk = mlp(feature_dim, hidden_dim, 2 * action_dim)
         self.log_std_min = log_std_min
         self.log_std_max = log_std_max
@@ -56,5 +69,5 @@ class Actor(nn.Module):
         else:
             noise = torch.randn(mu.shape, generator=generator, device=mu.device, dtype=mu.dtype)
         pre_tanh = mu + noise * log_std.exp()
-        log_pi = squashed_gaussian_log_prob(noise, log_std, pre_tanh)
+        log_pi = squashed_gaussian_log_prob(noise, log_std, pre_tanh, self.log_prob_correction)
         return torch.tanh(mu), torch.tanh(pre_tanh), log_pi, log_std
