@@ -413,3 +413,16 @@ def test_a_double_ctrl_c_leaves_a_directory_that_resume_auto_continues(tmp_path:
     again = cli(run_dir, "resume=auto", cwd=tmp_path)
     assert again.returncode == 0, again.stderr[-2000:]
     assert rundir.loadable(run_dir / "checkpoints" / "last.ckpt")
+
+
+def test_a_checkpoint_from_before_a_new_setting_resumes_with_a_notice(finished: Path, tmp_path: Path) -> None:
+    run_dir = _copy_run(finished, tmp_path / "run")
+    path = run_dir / "checkpoints" / "step_000000080.ckpt"
+    ckpt = torch.load(path, weights_only=False, map_location="cpu")
+    del ckpt["run_config"]["agent"]["log_prob_correction"]  # as a checkpoint of an older version
+    torch.save(ckpt, path)
+    proc = cli(run_dir, f"resume={path}", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "predates agent.log_prob_correction='exact'" in proc.stdout
+    changed = cli(run_dir, f"resume={path}", "agent.critic_lr=0.5", cwd=tmp_path)  # a real change still refused
+    assert changed.returncode == 2 and "agent.critic_lr" in changed.stderr

@@ -82,13 +82,18 @@ def _resume_state(cfg: DictConfig, ckpt_path: Path) -> int:
         raise ConfigError(f"resume={str(ckpt_path)!r} is not an s2r-lightning checkpoint; allowed: a checkpoint of this project")
     now = _flatten(OmegaConf.to_container(cfg, resolve=True))
     then = _flatten(saved)
-    diffs = []
+    diffs, newer = [], []
     for key in RESUME_KEYS:
         a = {k: v for k, v in then.items() if k == key or k.startswith(key + ".")}
         b = {k: v for k, v in now.items() if k == key or k.startswith(key + ".")}
         for sub in sorted(set(a) | set(b)):
-            if a.get(sub) != b.get(sub):
+            if sub not in a:  # a key added to the project after the checkpoint was written
+                newer.append(f"{sub}={b[sub]!r}")
+            elif a.get(sub) != b.get(sub):
                 diffs.append(f"{sub}: {a.get(sub)!r} -> {b.get(sub)!r}")
+    if newer and _process_rank() == 0:
+        print(f"note: the checkpoint predates {', '.join(newer)} (new settings; their defaults keep the old behaviour)",
+              flush=True)
     diffs.sort(key=lambda d: (not d.split(":")[0].endswith(".name"), d))  # task/agent/setting first
     if diffs and not cfg.allow_config_change:
         shown = "; ".join(diffs[:6]) + ("; ..." if len(diffs) > 6 else "")
