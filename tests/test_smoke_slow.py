@@ -32,6 +32,6 @@ def test_smoke_preset_under_three_minutes(tmp_path: Path, agent: str, setting: s
     ckpts = sorted(p.name for p in (run_dir / "checkpoints").glob("step_*.ckpt"))
     assert ckpts == ["step_000000500.ckpt", "step_000001000.ckpt"]  # a periodic one before the end
     rows = metric_rows(run_dir)
-    assert [float(r["env_step"]) for r in rows if r["eval/episode_return"] != ""] == [500.0, 1000.0]
+    assert [float(r["env_step"]) for r in rows if r["eval/episode_return"] != ""] == [0.0, 500.0, 1000.0]
     if agent.startswith("s2r"):
         assert any(r.get("train/s2r/loss") for r in rows)
