@@ -426,3 +426,16 @@ def test_a_checkpoint_from_before_a_new_setting_resumes_with_a_notice(finished: 
     assert "predates agent.log_prob_correction='exact'" in proc.stdout
     changed = cli(run_dir, f"resume={path}", "agent.critic_lr=0.5", cwd=tmp_path)  # a real change still refused
     assert changed.returncode == 2 and "agent.critic_lr" in changed.stderr
+
+
+def test_the_lock_is_released_when_train_returns(tmp_path: Path) -> None:
+    from cfg import compose_cfg
+
+    from s2r_lightning.train import train
+
+    run_dir = tmp_path / "run"
+    train(compose_cfg([*ARGS, f"run_dir={run_dir}", "steps=80"]))
+    train(compose_cfg([*ARGS, f"run_dir={run_dir}", "steps=160", "resume=last"]))  # same process, same dir
+    lock = rundir.RunDirLock(run_dir)
+    lock.acquire()
+    lock.release()

@@ -172,6 +172,8 @@ def train(cfg: DictConfig) -> dict[str, Any]:
         return _train(cfg, early)
     finally:
         early.restore()
+        while _LOCKS:  # a run that returns (or raises) gives its directory up; a killed one, the kernel
+            _LOCKS.pop().release()
 
 
 def _train(cfg: DictConfig, early: EarlySignals) -> dict[str, Any]:
