@@ -251,7 +251,7 @@ def plot(runs: list[Run], png: Path, title: str) -> None:
         ax.set_ylim(0, 1000)
         ax.grid(alpha=0.3)
         ax.legend(loc="lower right", fontsize=8)
-    fig.suptitle(title)
+    fig.suptitle(title, fontsize=8)
     fig.tight_layout()
     png.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(png, dpi=110)
