@@ -44,7 +44,6 @@ from __future__ import annotations
 import argparse
 import csv
 import json
-import math
 import os
 import shutil
 import statistics
@@ -188,12 +187,9 @@ def execute(run: Run, env: dict[str, str]) -> None:
         print("\n".join("    " + line for line in tail), flush=True)
 
 
-def mean_se(values: list[float]) -> tuple[float, float]:
-    mean = statistics.fmean(values)
-    return mean, (statistics.stdev(values) / math.sqrt(len(values)) if len(values) > 1 else 0.0)
-
-
 def summarise(runs: list[Run], steps: int) -> dict[str, Any]:
+    from s2r_lightning.report import mean_se
+
     """Per (task, agent, precision): finals per seed, mean +- s.e., goal, published, speed."""
     out: dict[str, Any] = {}
     for key in sorted({r.key for r in runs}):
@@ -258,12 +254,6 @@ def plot(runs: list[Run], png: Path, title: str) -> None:
     plt.close(fig)
 
 
-def cpu_model() -> str:
-    from s2r_lightning.machine import cpu_label
-
-    return cpu_label()
-
-
 def table(summary: dict[str, Any], steps: int) -> list[str]:
     lines = [
         f"| task / agent / precision | seeds | final @ {steps // 1000}k (mean ± s.e.) | per seed | best eval "
@@ -295,6 +285,8 @@ def write_docs(path: Path, lines: list[str]) -> None:
 
 
 def main() -> None:
+    from s2r_lightning.machine import cpu_label
+
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--quick", action="store_true", help="pipeline check (< 1 minute), writes no docs")
     p.add_argument("--tasks", nargs="+", default=["cartpole_swingup"])
@@ -347,14 +339,14 @@ def main() -> None:
         read_run(run)
         runs.append(run)
     summary = summarise(runs, a.steps)
-    title = f"DMC-100k from pixels, {cpu_model()}" + (" [quick: pipeline check]" if a.quick else "")
+    title = f"DMC-100k from pixels, {cpu_label()}" + (" [quick: pipeline check]" if a.quick else "")
     plot(runs, a.png, title)
     lines = table(summary, a.steps)
     print("\n".join(lines))
     if a.docs and not a.quick:
         rel = os.path.relpath(a.png, a.docs.parent)
         write_docs(a.docs, [
-            f"Command: `python benchmarks/pixel_learning.py {' '.join(sys.argv[1:])}`. Machine: {cpu_model()}, "
+            f"Command: `python benchmarks/pixel_learning.py {' '.join(sys.argv[1:])}`. Machine: {cpu_label()}, "
             f"{os.cpu_count()} cores; {time.strftime('%Y-%m-%d')}. Final = the deterministic evaluation "
             "(10 episodes) at the budget; wall = training wall time of the run.", "", *lines, "",
             f"![pixel learning curves]({rel})",
@@ -362,7 +354,7 @@ def main() -> None:
     failed = [r.key for r in runs if r.returncode not in (None, 0)]
     print(json.dumps({
         "summary": {k: {kk: vv for kk, vv in v.items()} for k, v in summary.items()},
-        "steps": a.steps, "quick": a.quick, "cpu": cpu_model(), "failed_runs": failed,
+        "steps": a.steps, "quick": a.quick, "cpu": cpu_label(), "failed_runs": failed,
         "minutes": round((time.perf_counter() - start) / 60, 2), "png": str(a.png), "out": str(a.out),
     }, default=str))  # fmt: skip
     if failed:

@@ -76,10 +76,9 @@ def _resume_state(cfg: DictConfig, ckpt_path: Path) -> int:
     """Check the checkpoint was made by this config; return its env step (total over ranks)."""
     import torch
 
+    # rundir.decide_start chose it only if it loads as this project's checkpoint
     ckpt = torch.load(ckpt_path, map_location="cpu", weights_only=False, mmap=True)
-    saved = ckpt.get("run_config")
-    if saved is None or "counters" not in ckpt:
-        raise ConfigError(f"resume={str(ckpt_path)!r} is not an s2r-lightning checkpoint; allowed: a checkpoint of this project")
+    saved = ckpt["run_config"]
     now = _flatten(OmegaConf.to_container(cfg, resolve=True))
     then = _flatten(saved)
     diffs, newer = [], []

@@ -45,10 +45,10 @@ class ConvTrunk(nn.Module):
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         with encoder_autocast(obs.device, self.compute_dtype):
-            # /255 in fp32 (exact for uint8); autocast casts it for the first conv.
-            x = obs.float() / 255.0
-            if self.channels_last:
-                x = x.contiguous(memory_format=torch.channels_last)
+            # /255 in fp32 (exact for uint8); autocast casts it for the first conv. The dtype and
+            # layout change are one copy.
+            fmt = torch.channels_last if self.channels_last else torch.preserve_format
+            x = obs.to(torch.float32, memory_format=fmt) / 255.0
             return self.net(x).flatten(1)
 
 
