@@ -170,7 +170,7 @@ def build_agent(name: str, cfg: DictConfig, seed: int, precision: str = "32-true
         size = build.render_size(cfg)
         obs_shape = (3 * frame_stack, size, size)
     torch.manual_seed(seed)
-    aux = build.aux_loss(cfg, feature_dim=int(cfg.agent.feature_dim), action_dim=ACTION_DIM)
+    aux = build.aux_loss(cfg, feature_dim=int(cfg.agent.feature_dim), action_dim=ACTION_DIM, obs_shape=obs_shape)
     module = SACModule(
         obs_shape=obs_shape,
         action_dim=ACTION_DIM,

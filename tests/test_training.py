@@ -62,18 +62,29 @@ def test_tensorboard_x_axis_is_env_steps(tmp_path: Path) -> None:
     assert acc.Scalars("train/episode_return")
 
 
-@pytest.mark.parametrize("agent", ["rad", "pixel_sac", "state_sac", "s2r"])
+#: each agent's own loss terms, which must reach metrics.csv
+OWN_TERMS = {
+    "s2r": ["train/s2r/loss"],
+    "curl": ["train/curl/loss", "train/curl/accuracy"],
+    "sac_ae": ["train/sac_ae/loss", "train/sac_ae/rec_loss", "train/sac_ae/latent_loss"],
+    "dbc": ["train/dbc/loss", "train/dbc/bisim_loss", "train/dbc/transition_loss", "train/dbc/reward_loss"],
+}
+
+
+@pytest.mark.parametrize("agent", ["rad", "pixel_sac", "state_sac", "s2r", "curl", "sac_ae", "dbc", "drq"])
 def test_cli_smoke_each_agent(tmp_path: Path, agent: str) -> None:
     run_dir = tmp_path / "run"
+    # agents that render at 84 (pixel SAC, SAC-AE, DBC, DrQ) render the tiny 32 px frames instead
     proc = subprocess.run(
-        [sys.executable, "-m", "s2r_lightning.train", f"agent={agent}", f"run_dir={run_dir}", *TINY],
+        [sys.executable, "-m", "s2r_lightning.train", f"agent={agent}", f"run_dir={run_dir}", *TINY,
+         "agent.image_size=32"],
         cwd=tmp_path, capture_output=True, text=True, timeout=300, env={**os.environ},
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
     rows = read_rows(run_dir / "metrics.csv")
     assert [float(r["env_step"]) for r in rows if r["eval/episode_return"] != ""] == [0.0, 80.0, 160.0]
-    if agent == "s2r":
-        assert any(r.get("train/s2r/loss", "") != "" for r in rows)
+    for key in OWN_TERMS.get(agent, []):
+        assert any(r.get(key, "") != "" for r in rows), key
 
 
 @pytest.mark.parametrize("setting", ["image", "video"])

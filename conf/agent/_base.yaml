@@ -12,9 +12,13 @@ log_std_max: 2.0             # actor log-std upper bound
 # capped at 13.8 nats per dim: saturated actions look more entropic; an ablation, see docs/benchmarks.md)
 log_prob_correction: exact
 # augmentation (views of each sampled transition; view 1 feeds the RL losses)
-augment: crop                # crop (random crop, the paper's) | translate (RAD) | identity (none)
-crop_size: 84                # encoder input size: crop output, or the translate canvas (e.g. 108)
+augment: crop                # crop (random crop, the paper's) | translate (RAD) | shift (DrQ) | identity (none)
+crop_size: 84                # encoder input size: crop output, or the translate canvas (e.g. 108); unused by shift / identity
 share_next_crop: false       # false: next_obs gets its own random crop (RAD); true: same offset as obs
+shift_pad: 4                 # shift only: edge-replicated pad (px) before the random crop back to the frame size
+feature_tanh: false          # tanh on the encoder's LayerNorm output (SAC-AE, DrQ: true; RAD, CURL, DBC: false)
+critic_views: 1              # DrQ's M: the critic loss is averaged over this many augmented views of s
+target_views: 1              # DrQ's K: the TD target is averaged over this many augmented views of s'
 image_size: null             # render size override for this agent (null: env.image_size)
 # SAC optimisation
 discount: 0.99               # gamma

@@ -23,8 +23,8 @@ def render_size(cfg: DictConfig) -> int:
 
 
 def encoder_size(cfg: DictConfig) -> int:
-    """What the encoder sees: the crop / translate canvas, or the full frame for identity."""
-    return render_size(cfg) if cfg.agent.augment == "identity" else int(cfg.agent.crop_size)
+    """What the encoder sees: the crop / translate canvas, or the full frame (identity, shift)."""
+    return render_size(cfg) if cfg.agent.augment in ("identity", "shift") else int(cfg.agent.crop_size)
 
 
 def background_spec(cfg: DictConfig, split: str) -> Any:
@@ -79,14 +79,40 @@ def hyper(cfg: DictConfig) -> SACHyper:
         aux_lr=a.aux.get("lr", 1e-3), aux_beta=a.aux.get("beta1", 0.9),
         actor_update_freq=a.actor_update_freq, log_std_min=a.log_std_min, log_std_max=a.log_std_max,
         augment=a.augment, crop_size=encoder_size(cfg), share_next_crop=a.share_next_crop,
+        shift_pad=int(a.get("shift_pad", 4)),
         log_prob_correction=a.get("log_prob_correction", "exact"),
+        feature_tanh=bool(a.get("feature_tanh", False)),
+        critic_views=int(a.get("critic_views", 1)), target_views=int(a.get("target_views", 1)),
     )
 
 
-def aux_loss(cfg: DictConfig, *, feature_dim: int, action_dim: int) -> AuxLoss | None:
+def aux_loss(
+    cfg: DictConfig, *, feature_dim: int, action_dim: int, obs_shape: tuple[int, ...] | None = None
+) -> AuxLoss | None:
+    """The agent's auxiliary loss (None for `aux.name: none`). obs_shape: the stacked frame shape
+    (C, H, W) the env gives (SAC-AE's decoder reconstructs it at the encoder's input size)."""
     aux = cfg.agent.aux
+    a = cfg.agent
     if aux.name == "none":
         return None
+    if aux.name == "curl":
+        from s2r_lightning.losses.curl import CURLLoss
+
+        return CURLLoss.from_config(aux, feature_dim=feature_dim)
+    if aux.name == "sac_ae":
+        from s2r_lightning.losses.sac_ae import SACAELoss
+
+        if obs_shape is None:
+            raise ValueError("aux.name='sac_ae' needs the observation shape")
+        size = encoder_size(cfg)
+        return SACAELoss.from_config(
+            aux, obs_shape=(int(obs_shape[0]), size, size), feature_dim=feature_dim,
+            num_layers=int(a.num_layers), num_filters=int(a.num_filters),
+        )
+    if aux.name == "dbc":
+        from s2r_lightning.losses.dbc import DBCLoss
+
+        return DBCLoss.from_config(aux, feature_dim=feature_dim, action_dim=action_dim, discount=float(a.discount))
     from s2r_lightning.losses.s2r import MCEBLoss
 
     return MCEBLoss(

@@ -20,6 +20,8 @@ if not CONF_DIR.is_dir():  # editable / source checkout: conf/ sits at the repos
     CONF_DIR = Path(__file__).resolve().parents[2] / "conf"
 
 GROUPS = ("task", "agent", "setting", "trainer", "logger", "preset")
+#: agent.aux.name choices: the auxiliary losses of losses/ (build.aux_loss maps each to its class)
+AUX_NAMES = ("none", "s2r", "curl", "sac_ae", "dbc")
 IMAGE_EXTS = (".png", ".jpg", ".jpeg")
 VIDEO_EXTS = (".mp4", ".avi", ".gif")
 
@@ -211,7 +213,13 @@ def validate(cfg: DictConfig) -> None:
     _check(cfg, "logger.log_every", _int(1), "an integer >= 1 (updates)")
     a = "agent."
     _check(cfg, a + "obs", _choice("pixels", "state"), "pixels, state")
-    aug = _check(cfg, a + "augment", _choice("crop", "translate", "identity"), "crop, translate, identity")
+    aug = _check(cfg, a + "augment", _choice("crop", "translate", "shift", "identity"), "crop, translate, shift, identity")
+    _check(cfg, a + "feature_tanh", _bool, "true or false")
+    _check(cfg, a + "shift_pad", _int(0), "an integer >= 0 (pixels)")
+    for k in ("critic_views", "target_views"):
+        views = _check(cfg, a + k, lambda v: _is_int(v) and 1 <= v <= 8, "an integer in 1..8")
+        if views > 1 and aug == "identity":
+            raise ConfigError(f"agent.{k}={views} is invalid with agent.augment='identity': every view would be identical; allowed: 1, or augment=crop|translate|shift")
     for k in ("feature_dim", "num_layers", "num_filters", "hidden_dim", "batch_size", "updates_per_step"):
         _check(cfg, a + k, _int(1), "an integer >= 1")
     _check(cfg, a + "init_steps", _int(1), "an integer >= 1 (policy steps)")
@@ -235,20 +243,36 @@ def validate(cfg: DictConfig) -> None:
     elif aug == "translate":
         _check(cfg, a + "crop_size", lambda v: _is_int(v) and v >= render, f"an integer >= {render} (the translate canvas)")
     if _get(cfg, a + "obs") == "pixels":
-        seen = int(render if aug == "identity" else _get(cfg, a + "crop_size"))
+        seen = int(render if aug in ("identity", "shift") else _get(cfg, a + "crop_size"))
         layers = int(_get(cfg, a + "num_layers"))
         # one stride-2 3x3 conv, then (layers - 1) valid 3x3 convs: the output must keep >= 1 pixel
         need = 2 * (2 * (layers - 1) + 1) + 1
         if (seen - 3) // 2 + 1 - 2 * (layers - 1) < 1:
             raise ConfigError(f"agent.num_layers={layers} is invalid for an encoder input of {seen} px; "
                               f"allowed: an input of at least {need} px for {layers} layers, or fewer layers")
-    aux = _check(cfg, a + "aux.name", _choice("none", "s2r"), "none, s2r")
+    aux = _check(cfg, a + "aux.name", _choice(*AUX_NAMES), ", ".join(AUX_NAMES))
+    if aux != "none" and _get(cfg, a + "obs") != "pixels":
+        raise ConfigError(f"agent.aux.name={aux!r} needs agent.obs=pixels; allowed: pixels")
+    if aux != "none":
+        _check(cfg, a + "aux.lr", _pos_float, "a finite float > 0")
+        _check(cfg, a + "aux.beta1", lambda v: _num(v) and 0 <= v < 1, "a float in [0, 1)")
+    if aux == "curl":
+        if aug == "identity":
+            raise ConfigError("agent.augment='identity' is invalid with agent.aux.name='curl': anchor and positive would be identical; allowed: crop, translate, shift")
+        _check(cfg, a + "aux.encoder_double_step", _bool, "true or false")
+    elif aux == "sac_ae":
+        _check(cfg, a + "aux.bits", lambda v: _is_int(v) and 1 <= v <= 8, "an integer in 1..8")
+        for k in ("latent_lambda", "decoder_weight_decay"):
+            _check(cfg, a + f"aux.{k}", lambda v: _num(v) and v >= 0, "a finite float >= 0")
+    elif aux == "dbc":
+        _check(cfg, a + "aux.bisim_coef", lambda v: _num(v) and v >= 0, "a finite float >= 0")
+        _check(cfg, a + "aux.transition", _choice("probabilistic", "deterministic"), "probabilistic, deterministic")
+        _check(cfg, a + "aux.hidden_dim", _int(1), "an integer >= 1")
+        _check(cfg, a + "aux.decoder_weight_decay", lambda v: _num(v) and v >= 0, "a finite float >= 0")
     if aux == "s2r":
-        if _get(cfg, a + "obs") != "pixels":
-            raise ConfigError("agent.aux.name='s2r' needs agent.obs=pixels; allowed: pixels")
         n = _check(cfg, a + "aux.n_views", lambda v: _is_int(v) and 1 <= v <= 4, "an integer in 1..4")
         if aug == "identity":
-            raise ConfigError("agent.augment='identity' is invalid with agent.aux.name='s2r': every view would be identical; allowed: crop, translate")
+            raise ConfigError("agent.augment='identity' is invalid with agent.aux.name='s2r': every view would be identical; allowed: crop, translate, shift")
         obj = _check(cfg, a + "aux.objective", _choice("mceb", "ceb", "mib"), "mceb, ceb, mib")
         _check(cfg, a + "aux.predict", _choice("both", "latent", "reward"), "both, latent, reward")
         _check(cfg, a + "aux.targets", _choice("encoder", "ema_heads"), "encoder, ema_heads")
@@ -259,8 +283,6 @@ def validate(cfg: DictConfig) -> None:
         for k in ("latent_dim", "hidden_dim"):
             _check(cfg, a + f"aux.{k}", _int(1), "an integer >= 1")
         _check(cfg, a + "aux.learn_predictor_std", _bool, "true or false")
-        _check(cfg, a + "aux.lr", _pos_float, "a finite float > 0")
-        _check(cfg, a + "aux.beta1", lambda v: _num(v) and 0 <= v < 1, "a float in [0, 1)")
         for k in ("start", "end"):
             _check(cfg, a + f"aux.beta.{k}", _pos_float, "a finite float > 0")
         _check(cfg, a + "aux.beta.length", _int(1), "an integer >= 1 (env steps)")

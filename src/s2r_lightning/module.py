@@ -52,10 +52,19 @@ class SACHyper:
     actor_update_freq: int = 2
     log_std_min: float = -10.0
     log_std_max: float = 2.0
-    augment: str = "crop"  # crop | translate | identity
-    crop_size: int = 84  # size the encoder sees (crop output, or the translate canvas)
+    augment: str = "crop"  # crop | translate | shift | identity
+    crop_size: int = 84  # size the encoder sees (crop output, the translate canvas, the shift frame)
     share_next_crop: bool = False
+    shift_pad: int = 4  # shift (DrQ): edge-replicated pad before the random crop back
     log_prob_correction: str = "exact"  # exact | rad (RAD's capped tanh correction, an ablation)
+    feature_tanh: bool = False  # tanh on the encoder's LayerNorm output (SAC-AE, DrQ)
+    critic_views: int = 1  # DrQ's M: critic loss averaged over this many augmented views of s
+    target_views: int = 1  # DrQ's K: TD target averaged over this many augmented views of s'
+
+
+def _tile(x: torch.Tensor, n: int) -> torch.Tensor:
+    """x (B, ...) repeated n times along the batch, view-major (row v * B + i); x itself for n = 1."""
+    return x if n == 1 else x.repeat(n, *([1] * (x.dim() - 1)))
 
 
 @contextmanager
@@ -99,10 +108,13 @@ class SACModule(L.LightningModule):
         if self.pixels:
             enc_shape = (obs_shape[0], hp.crop_size, hp.crop_size)
             encoder: nn.Module = PixelEncoder(
-                enc_shape, feature_dim=hp.feature_dim, num_layers=hp.num_layers, num_filters=hp.num_filters
+                enc_shape, feature_dim=hp.feature_dim, num_layers=hp.num_layers, num_filters=hp.num_filters,
+                feature_tanh=hp.feature_tanh,
             )
             # The actor ties its conv trunk to the critic's (RAD) and owns its fc + LayerNorm head.
-            self.actor_encoder: nn.Module = PixelEncoder(enc_shape, feature_dim=hp.feature_dim, convs=encoder.convs)
+            self.actor_encoder: nn.Module = PixelEncoder(
+                enc_shape, feature_dim=hp.feature_dim, convs=encoder.convs, feature_tanh=hp.feature_tanh
+            )
         else:
             encoder = IdentityEncoder(obs_shape)
             self.actor_encoder = IdentityEncoder(obs_shape)
@@ -116,14 +128,20 @@ class SACModule(L.LightningModule):
         )
         self.log_alpha = nn.Parameter(torch.tensor(float(np.log(hp.init_temperature))))
         self.target_entropy = -float(action_dim)
-        if aux is not None and aux.n_views > 1 and self.pixels and hp.augment == "identity":
-            raise ValueError(f"augment='identity' with a {aux.n_views}-view auxiliary loss: every view would be identical; allowed: crop, translate")
+        if min(hp.critic_views, hp.target_views) < 1:
+            raise ValueError(f"critic_views={hp.critic_views}, target_views={hp.target_views}: allowed: integers >= 1")
+        if self.pixels and hp.augment == "identity":
+            if aux is not None and aux.n_views > 1:
+                raise ValueError(f"augment='identity' with a {aux.n_views}-view auxiliary loss: every view would be identical; allowed: crop, translate, shift")
+            if max(hp.critic_views, hp.target_views) > 1:
+                raise ValueError("augment='identity' with critic_views / target_views > 1: every view would be identical; allowed: crop, translate, shift")
         self.aux = aux
         self.precision = precision
         # After aux is attached: the policy reaches every encoder (online, target, aux).
         bf16 = precision == "bf16-mixed"
         set_encoder_precision(self, bf16=bf16, channels_last=bf16 if channels_last is None else channels_last)
-        self.n_views = aux.n_views if aux is not None else 1
+        # Views drawn per sample: the aux's, and DrQ's M (of s) and K (of s') share them.
+        self.n_views = max(aux.n_views if aux is not None else 1, hp.critic_views, hp.target_views)
         self.obs_shape, self.action_dim = tuple(int(d) for d in obs_shape), int(action_dim)
         self.log_every = log_every
         self.metrics = MetricAccumulator()
@@ -147,10 +165,21 @@ class SACModule(L.LightningModule):
             adam([self.log_alpha], lr=hp.alpha_lr, betas=(hp.alpha_beta, 0.999)),
         ]
         if self.aux is not None:
-            params = [p for p in self.aux.parameters() if p.requires_grad]  # not its EMA targets
+            groups = self.aux.param_groups()  # its own parameters, never its EMA targets
             if self.aux.updates_encoder:
-                params += list(self.critic.encoder.parameters())
-            opts.append(adam(params, lr=hp.aux_lr, betas=(hp.aux_beta, 0.999)))
+                # The encoder joins the aux's first group of default options (one group for S2R:
+                # the optimiser layout of earlier checkpoints), else a group of its own.
+                enc = list(self.critic.encoder.parameters())
+                plain = next((g for g in groups if set(g) == {"params"}), None)
+                if plain is not None:
+                    plain["params"] = list(plain["params"]) + enc
+                else:
+                    groups.append({"params": enc})
+            opts.append(adam(groups, lr=hp.aux_lr, betas=(hp.aux_beta, 0.999)))
+            if getattr(self.aux, "encoder_double_step", False):
+                # CURL's original code (issues #20, #28): a second Adam (default betas) over the
+                # encoder steps on the same gradient, so the encoder moves twice per aux update.
+                opts.append(adam(self.critic.encoder.parameters(), lr=hp.aux_lr))
         return opts
 
     @property
@@ -169,7 +198,7 @@ class SACModule(L.LightningModule):
         if single:
             x = x.unsqueeze(0)
         if self.pixels:
-            x = eval_transform(x, kind=self.hp.augment, size=self.hp.crop_size)
+            x = eval_transform(x, kind=self.hp.augment, size=self.hp.crop_size, pad=self.hp.shift_pad)
         mu, pi, _, _ = self.actor(self.actor_encoder(x), deterministic=deterministic)
         a = mu if deterministic else pi
         return a[0] if single else a
@@ -211,25 +240,32 @@ class SACModule(L.LightningModule):
         if self.pixels:
             views, next_views = make_views(
                 batch.obs, batch.next_obs, n_views=self.n_views, kind=hp.augment,
-                size=hp.crop_size, share_next=hp.share_next_crop,
+                size=hp.crop_size, share_next=hp.share_next_crop, pad=hp.shift_pad,
             )
         else:
             views, next_views = batch.obs.unsqueeze(0), batch.next_obs.unsqueeze(0)
-        obs, next_obs = views[0], next_views[0]
+        obs = views[0]
+        b, k, m = obs.shape[0], hp.target_views, hp.critic_views
 
         # --- critic (the only RL loss that trains the encoder) -----------------------------
+        # K views of s' (DrQ; 1 otherwise) go through the target path as one (K*B) batch, view-major.
+        next_obs = next_views[:k].flatten(0, 1)
         with torch.no_grad():  # the TD target is a label: nothing may learn from computing it
             next_h = self.critic.encoder.convs(next_obs)
             _, next_action, next_log_pi, _ = self.actor(self.actor_encoder.head(next_h))
-            target_next_feat = self.critic_target.encoder(next_obs)
-            tq1, tq2 = self.critic_target.q(target_next_feat, next_action)
+            target_feat = self.critic_target.encoder(next_obs)
+            tq1, tq2 = self.critic_target.q(target_feat, next_action)
             target = soft_td_target(
-                reward=batch.reward, not_done=batch.not_done, discount=batch.discount,
-                target_q1=tq1, target_q2=tq2,
+                reward=_tile(batch.reward, k), not_done=_tile(batch.not_done, k),
+                discount=_tile(batch.discount, k), target_q1=tq1, target_q2=tq2,
                 next_log_pi=next_log_pi, alpha=self.alpha,
             )
-        q1, q2 = self.critic(obs, batch.action)
-        loss, metrics = critic_loss(q1, q2, target)
+            target = target.view(k, b, 1).mean(0)  # DrQ: the target averaged over K views of s'
+            target_next_feat = target_feat[:b]  # view 0's, for the aux loss
+        # M views of s (DrQ; 1 otherwise): the mean squared error over the (M*B) rows is the
+        # critic loss averaged over the M views.
+        q1, q2 = self.critic(views[:m].flatten(0, 1), _tile(batch.action, m))
+        loss, metrics = critic_loss(q1, q2, _tile(target, m))
         enc_norm = self._step(critic_opt, loss, "critic_loss", norm_of=self.critic.encoder)
         if enc_norm is not None:
             metrics["train/encoder_grad_norm"] = enc_norm
@@ -258,6 +294,8 @@ class SACModule(L.LightningModule):
             )
             x_loss, x_metrics = self.aux(aux_batch, self.critic.encoder, self.critic_target.encoder)
             aux_norm = self._step(aux_opt[0], x_loss, "aux_loss", norm_of=self.critic.encoder)
+            for extra in aux_opt[1:]:  # CURL's original double encoder step: the same gradient again
+                extra.step()
             metrics.update(x_metrics)
             if aux_norm is not None:
                 metrics["train/aux_encoder_grad_norm"] = aux_norm
@@ -369,7 +407,8 @@ class SACModule(L.LightningModule):
         action_dim = int(shapes["action_dim"])
         kwargs: dict[str, Any] = {
             "obs_shape": tuple(shapes["obs_shape"]), "action_dim": action_dim, "hp": build.hyper(cfg),
-            "aux": build.aux_loss(cfg, feature_dim=int(cfg.agent.feature_dim), action_dim=action_dim),
+            "aux": build.aux_loss(cfg, feature_dim=int(cfg.agent.feature_dim), action_dim=action_dim,
+                                  obs_shape=tuple(shapes["obs_shape"])),
             "log_every": int(cfg.logger.log_every),
         }
         kwargs.update(overrides)

@@ -204,7 +204,7 @@ def _train(cfg: DictConfig, early: EarlySignals) -> dict[str, Any]:
     action_dim = int(np.prod(first_env.action_shape))
     counters = Counters()
     hp = build.hyper(cfg)
-    aux = build.aux_loss(cfg, feature_dim=int(cfg.agent.feature_dim), action_dim=action_dim)
+    aux = build.aux_loss(cfg, feature_dim=int(cfg.agent.feature_dim), action_dim=action_dim, obs_shape=obs_shape)
     module = SACModule(obs_shape=obs_shape, action_dim=action_dim, hp=hp, aux=aux, counters=counters,
                        log_every=int(cfg.logger.log_every), precision=resolved_precision(cfg),
                        channels_last=cfg.trainer.channels_last)

@@ -1,4 +1,4 @@
-"""Batched image augmentation on the input's device: random crop / translate, their eval forms.
+"""Batched image augmentation on the input's device: random crop / translate / shift, eval forms.
 
 Everything is index arithmetic on views: the image memory is viewed as overlapping rows
 (as_strided, no copy) and one index_select gathers every output row of every sample and view,
@@ -14,7 +14,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
-AUG_KINDS = ("crop", "translate", "identity")
+AUG_KINDS = ("crop", "translate", "shift", "identity")
 
 
 def _check_kind(kind: str) -> None:
@@ -95,6 +95,21 @@ def _pad_for_translate(x: Tensor, size: int) -> tuple[Tensor, int, int]:
     return F.pad(x, (pw, pw, ph, ph)), ph, pw
 
 
+def replicate_pad(x: Tensor, pad: int) -> Tensor:
+    """x (..., H, W) padded by `pad` on every side with its edge pixels (DrQ's ReplicationPad2d).
+
+    Two index_selects of clamped rows / columns: works for uint8 (torch's replicate pad does not)
+    and on any device."""
+    if pad < 0:
+        raise ValueError(f"shift pad must be >= 0, got {pad}")
+    if pad == 0:
+        return x
+    h, w = x.shape[-2:]
+    rows = torch.arange(-pad, h + pad, device=x.device).clamp_(0, h - 1)
+    cols = torch.arange(-pad, w + pad, device=x.device).clamp_(0, w - 1)
+    return x.index_select(-2, rows).index_select(-1, cols)
+
+
 def _paste_to_crop(offsets: Tensor, ph: int, pw: int) -> Tensor:
     # Python-scalar arithmetic: no small host tensor has to travel to the device.
     return torch.stack((ph - offsets[:, 0], pw - offsets[:, 1]), 1)
@@ -126,9 +141,13 @@ def make_views(
     kind: str = "crop",
     size: int = 84,
     share_next: bool = False,
+    pad: int = 4,
     generator: torch.Generator | None = None,
 ) -> tuple[Tensor, Tensor]:
     """n_views augmented views of obs and next_obs (B, C, H, W) -> two (V, B, C, size, size).
+
+    kind "shift" (DrQ): edge-replicate pad by `pad`, then a random size x size crop (size = H:
+    every sample moves by up to +-pad pixels); `pad` is used by shift only.
 
     Every sample and every view gets its own offset. next_obs gets independent offsets too
     (RAD's default for crop) unless share_next=True, which reuses view v's obs offsets for view v
@@ -149,6 +168,11 @@ def make_views(
         if size > h or size > w:
             raise ValueError(f"crop size {size} exceeds image {h}x{w}")
         src, nsrc, max_top, max_left = obs, next_obs, h - size, w - size
+    elif kind == "shift":
+        src, nsrc = replicate_pad(obs, pad), replicate_pad(next_obs, pad)
+        if size > h + 2 * pad or size > w + 2 * pad:
+            raise ValueError(f"shift crop size {size} exceeds the padded image {h + 2 * pad}x{w + 2 * pad}")
+        max_top, max_left = h + 2 * pad - size, w + 2 * pad - size
     else:
         src, max_top, max_left = _pad_for_translate(obs, size)
         nsrc = _pad_for_translate(next_obs, size)[0]
@@ -166,11 +190,15 @@ def make_views(
     return views, nviews
 
 
-def eval_transform(obs: Tensor, *, kind: str, size: int) -> Tensor:
-    """What acting / evaluation sees: centre crop ("crop"), centred paste ("translate"), or obs."""
+def eval_transform(obs: Tensor, *, kind: str, size: int, pad: int = 4) -> Tensor:
+    """What acting / evaluation sees: centre crop ("crop"), centred paste ("translate"), the
+    centre of the padded image ("shift": obs itself when size = H, as DrQ evaluates), or obs."""
     _check_kind(kind)
     if kind == "crop":
         return center_crop(obs, size)
+    if kind == "shift":
+        h = obs.shape[-2]
+        return obs if size == h else center_crop(replicate_pad(obs, pad), size)
     if kind == "translate":
         h, w = obs.shape[-2:]
         if size < h or size < w:

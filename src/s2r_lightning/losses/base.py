@@ -1,8 +1,10 @@
 """The auxiliary-loss slot of the SAC module (S2R, CURL, ... plug in here; `aux: none` = RAD/SAC).
 
 Contract (called by SACModule once per update, after the critic and actor/alpha steps):
-- The aux owns its parameters (`self.parameters()`); the module builds one optimiser over them
-  plus, when `updates_encoder` is true, the online critic encoder's parameters.
+- The aux owns its parameters; `param_groups()` lists them as Adam parameter groups (default: one
+  group of every trainable parameter; a group may set its own `weight_decay`, e.g. SAC-AE's decoder).
+  The module builds one optimiser over those groups plus, when `updates_encoder` is true, a group
+  of the online critic encoder's parameters (so the encoder takes ONE Adam step per aux update).
 - `forward(batch, encoder, target_encoder)` returns `(loss, metrics)`: a scalar loss tensor with
   grad, and a dict of detached scalar tensors (no `.item()`: the module logs them in bulk).
 - `ema_pairs()` lists (online, target) module pairs that the TargetEMA callback moves by the
@@ -57,3 +59,8 @@ class AuxLoss(nn.Module, metaclass=ABCMeta):
     def ema_pairs(self) -> list[tuple[nn.Module, nn.Module]]:
         """(online, target) pairs moved by the encoder tau; none by default."""
         return []
+
+    def param_groups(self) -> list[dict]:
+        """Adam parameter groups of the aux's own trainable parameters (never its EMA targets)."""
+        params = [p for p in self.parameters() if p.requires_grad]
+        return [{"params": params}] if params else []

@@ -53,13 +53,17 @@ class ConvTrunk(nn.Module):
 
 
 class FeatureHead(nn.Module):
-    """fc -> LayerNorm (RAD / CURL: no tanh). (B, in_dim) -> (B, feature_dim)."""
+    """fc -> LayerNorm [-> tanh]. (B, in_dim) -> (B, feature_dim).
 
-    def __init__(self, in_dim: int, feature_dim: int) -> None:
+    RAD, CURL and DBC use the LayerNorm output; SAC-AE and DrQ squash it with tanh (`tanh=True`).
+    """
+
+    def __init__(self, in_dim: int, feature_dim: int, *, tanh: bool = False) -> None:
         super().__init__()
         self.fc = nn.Linear(in_dim, feature_dim)
         self.ln = nn.LayerNorm(feature_dim)
         self.feature_dim = feature_dim
+        self.tanh = tanh
         self.compute_dtype: torch.dtype | None = None
         self.apply(weight_init)
 
@@ -68,7 +72,8 @@ class FeatureHead(nn.Module):
         (its mean / variance over 50 features are what every downstream MLP sees)."""
         with encoder_autocast(h.device, self.compute_dtype):
             y = self.fc(h)
-        return self.ln(y.float())
+        y = self.ln(y.float())
+        return torch.tanh(y) if self.tanh else y
 
 
 class PixelEncoder(nn.Module):
@@ -86,6 +91,7 @@ class PixelEncoder(nn.Module):
         num_layers: int = 4,
         num_filters: int = 32,
         convs: ConvTrunk | None = None,
+        feature_tanh: bool = False,
     ) -> None:
         super().__init__()
         if len(obs_shape) != 3 or obs_shape[1] != obs_shape[2]:
@@ -93,7 +99,7 @@ class PixelEncoder(nn.Module):
         self.convs = convs if convs is not None else ConvTrunk(
             obs_shape[0], obs_shape[1], num_layers=num_layers, num_filters=num_filters
         )
-        self.head = FeatureHead(self.convs.out_dim, feature_dim)
+        self.head = FeatureHead(self.convs.out_dim, feature_dim, tanh=feature_tanh)
         self.feature_dim = feature_dim
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
@@ -102,7 +108,9 @@ class PixelEncoder(nn.Module):
 
 def set_encoder_precision(root: nn.Module, *, bf16: bool, channels_last: bool) -> None:
     """Apply the precision policy to every ConvTrunk / FeatureHead under `root` (online, tied
-    actor head, target, aux encoders alike). channels_last also re-lays the conv weights."""
+    actor head, target, aux encoders alike). channels_last also re-lays the conv weights. Any
+    other module with a true `follows_encoder_precision` class attribute gets `compute_dtype`
+    (bf16 or None) and `channels_last` set and must honour them itself (losses stay fp32)."""
     dtype = torch.bfloat16 if bf16 else None
     for m in root.modules():
         if isinstance(m, ConvTrunk):
@@ -113,6 +121,8 @@ def set_encoder_precision(root: nn.Module, *, bf16: bool, channels_last: bool) -
                     conv.weight.data = conv.weight.data.contiguous(memory_format=fmt)
         elif isinstance(m, FeatureHead):
             m.compute_dtype = dtype
+        elif getattr(m, "follows_encoder_precision", False):  # e.g. SAC-AE's pixel decoder
+            m.compute_dtype, m.channels_last = dtype, channels_last
 
 
 class IdentityEncoder(nn.Module):
