@@ -1,4 +1,4 @@
-"""Update speed: ms per SAC update of state_sac, pixel_sac, rad and s2r, next to the bare encoder.
+"""Update speed: ms per SAC update of every agent (state_sac ... drq), next to the bare encoder.
 
 Everything is measured in one process, in rounds: each round times the GEMM, the bare encoder,
 then every agent called directly and driven by Lightning, so load from other processes on the
@@ -14,8 +14,11 @@ shared CPU hits every figure alike. Figures are medians over all timed samples o
   called directly (no Trainer: the module's standalone Adam optimisers). Batch 128; one
   pre-built ReplayBatch laid out as the replay buffer returns it (obs and next_obs are views of
   one (B, stack + 1, ...) gather). Pixel agents: rad / s2r see 9 x 100 x 100 frames cropped to 84
-  by the update; pixel_sac sees 9 x 84 x 84 (augment=identity); state_sac a 24-d state. All have
-  a 6-d action. Hyperparameters are the project's configs (conf/agent/*.yaml via build.py).
+  by the update (curl too: two crops); pixel_sac, sac_ae and dbc see 9 x 84 x 84 (no
+  augmentation), drq 9 x 84 x 84 shifted (K = M = 2); state_sac a 24-d state. All have a 6-d
+  action. Hyperparameters are the project's configs (conf/agent/*.yaml via build.py) except the
+  batch: 128 for every agent, so over_rad[agent] = ms / RAD's ms compares the work per update
+  (DrQ's config batch of 512 costs about 4x its figure).
   Updates are timed in pairs of consecutive updates (every pair holds two critic steps, one
   actor + alpha step, one target EMA and, for s2r, two aux steps); the figure is pair / 2.
 - lightning_ms_per_update[agent]: the same module driven by `lightning.Trainer.fit` (manual
@@ -87,7 +90,7 @@ from s2r_lightning.machine import cpu_info
 from s2r_lightning.module import SACModule
 from s2r_lightning.nets.encoder import PixelEncoder
 
-AGENTS = ("state_sac", "pixel_sac", "rad", "s2r")
+AGENTS = ("state_sac", "pixel_sac", "rad", "s2r", "curl", "sac_ae", "dbc", "drq")
 BATCH, STATE_DIM, ACTION_DIM, GEMM_N = 128, 24, 6, 2048
 GOALS = {"rad_over_encoder": 2.2, "s2r_over_rad": 2.5, "lightning_overhead": 0.03,
          "bf16_over_fp32": 0.5, "grad_cosine": 0.99}
@@ -107,13 +110,13 @@ FULL = Plan(
     rounds=5,
     gemm_reps=2,
     encoder_reps=3,
-    pairs={"state_sac": 20, "pixel_sac": 2, "rad": 2, "s2r": 2},
+    pairs={"state_sac": 20, "pixel_sac": 2, "rad": 2, "s2r": 2, "curl": 2, "sac_ae": 2, "dbc": 2, "drq": 1},
 )
 QUICK = Plan(
     rounds=1,
     gemm_reps=2,
     encoder_reps=3,
-    pairs={"state_sac": 10, "pixel_sac": 1, "rad": 2, "s2r": 1},
+    pairs={"state_sac": 10, "pixel_sac": 1, "rad": 2, "s2r": 1, "curl": 1, "sac_ae": 1, "dbc": 1, "drq": 1},
 )
 
 
@@ -498,6 +501,9 @@ def run(names: list[str], plan: Plan, quick: bool, threads: int, seed: int, bf16
         "gemm_gflops": gemm_gflops,
         "encoder_gflops": enc.flops["fwd_bwd"] / (fb_ms / 1e3) / 1e9,
         "achieved_fraction": enc.flops["fwd_bwd"] / (fb_ms / 1e3) / (gemm_gflops * 1e9),
+        # every agent's update against RAD's, at the same batch (128) and in the same rounds
+        "over_rad": {n: ms[n] / ms["rad"] for n in names} if "rad" in ms else None,
+        "over_rad_bf16": {n: ms_bf16[n] / ms_bf16["rad"] for n in ms_bf16} if "rad" in ms_bf16 else None,
         "rad_over_encoder": ms["rad"] / fb_ms if "rad" in ms else None,
         "s2r_over_rad": ms["s2r"] / ms["rad"] if {"rad", "s2r"} <= ms.keys() else None,
         "lightning_overhead": lo.get("rad", lo[names[-1]]),

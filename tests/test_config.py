@@ -41,11 +41,13 @@ def test_every_group_option_composes_and_validates(group: str) -> None:
 def test_every_agent_instantiates(agent: str) -> None:
     cfg = compose_cfg([f"agent={agent}", "agent.hidden_dim=16"])
     obs_shape = (5,) if cfg.agent.obs == "state" else (9, build.render_size(cfg), build.render_size(cfg))
-    aux = build.aux_loss(cfg, feature_dim=cfg.agent.feature_dim, action_dim=2)
+    aux = build.aux_loss(cfg, feature_dim=cfg.agent.feature_dim, action_dim=2, obs_shape=obs_shape)
     module = SACModule(obs_shape=obs_shape, action_dim=2, hp=build.hyper(cfg), aux=aux)
     assert (module.aux is None) == (cfg.agent.aux.name == "none")
     if aux is not None:
-        assert aux.n_views == cfg.agent.aux.n_views
+        assert aux.n_views == cfg.agent.aux.get("n_views", {"curl": 2}.get(cfg.agent.aux.name, 1))
+    # every view a loss needs is drawn: the aux's and DrQ's K / M
+    assert module.n_views == max(aux.n_views if aux else 1, cfg.agent.critic_views, cfg.agent.target_views)
 
 
 def test_task_defaults_follow_the_reference() -> None:
@@ -83,6 +85,18 @@ def test_task_defaults_follow_the_reference() -> None:
         (["trainer.precision=16-mixed"], "trainer.precision"),
         (["trainer.channels_last=maybe"], "trainer.channels_last"),
         (["task=cheetah_run", "task.actor_lr=-1"], "task.actor_lr"),
+        (["agent=curl", "agent.augment=identity"], "agent.augment"),
+        (["agent=curl", "agent.aux.encoder_double_step=2"], "agent.aux.encoder_double_step"),
+        (["agent=sac_ae", "agent.aux.bits=9"], "agent.aux.bits"),
+        (["agent=sac_ae", "agent.aux.latent_lambda=-1e-6"], "agent.aux.latent_lambda"),
+        (["agent=dbc", "agent.aux.transition=ensemble"], "agent.aux.transition"),
+        (["agent=dbc", "agent.aux.bisim_coef=-0.5"], "agent.aux.bisim_coef"),
+        (["agent=dbc", "replay.n_step=3"], "replay.n_step"),
+        (["agent=drq", "agent.target_views=0"], "agent.target_views"),
+        (["agent=drq", "agent.augment=identity"], "agent.critic_views"),
+        (["agent=drq", "agent.shift_pad=-1"], "agent.shift_pad"),
+        (["agent.feature_tanh=yes"], "agent.feature_tanh"),
+        (["agent=state_sac", "agent.aux.name=curl"], "agent.aux.name"),
     ],
 )
 def test_validate_names_the_key(overrides: list[str], key: str) -> None:

@@ -269,6 +269,8 @@ def validate(cfg: DictConfig) -> None:
         _check(cfg, a + "aux.transition", _choice("probabilistic", "deterministic"), "probabilistic, deterministic")
         _check(cfg, a + "aux.hidden_dim", _int(1), "an integer >= 1")
         _check(cfg, a + "aux.decoder_weight_decay", lambda v: _num(v) and v >= 0, "a finite float >= 0")
+        if n_step != 1:  # the bisimulation metric and the transition model are one-step quantities
+            raise ConfigError(f"replay.n_step={n_step} is invalid with agent.aux.name='dbc'; allowed: 1")
     if aux == "s2r":
         n = _check(cfg, a + "aux.n_views", lambda v: _is_int(v) and 1 <= v <= 4, "an integer in 1..4")
         if aug == "identity":
