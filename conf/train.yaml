@@ -3,6 +3,7 @@
 # Units: "env steps" are simulator steps (policy steps x action repeat; the paper's 100k / 500k);
 # "policy steps" are agent decisions; "updates" are gradient updates.
 defaults:
+  - train_schema             # typed schema (s2r_lightning/schema.py): wrong types fail at composition
   - task: cup_catch          # which DMControl task (task/*.yaml, or any domain_task of the suite)
   - agent: s2r               # s2r | rad | pixel_sac | state_sac | s2r ablations (agent/*.yaml)
   - setting: default         # default | image | video backgrounds (paper Sec. 5.1)

@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 from hydra import compose, initialize_config_dir
+from hydra.errors import ConfigCompositionException
 from omegaconf import DictConfig
 
 from s2r_lightning.config import CONF_DIR, preprocess_argv
+from s2r_lightning.schema import composition_error
 
 #: a tiny but complete pipeline: small frames, short episodes, small nets (seconds on 2 cores)
 TINY = [
@@ -26,5 +28,12 @@ TINY = [
 
 
 def compose_cfg(overrides: list[str]) -> DictConfig:
+    """As the CLI composes: a value the schema refuses is the CLI's one-line ConfigError."""
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base=None):
-        return compose(config_name="train", overrides=preprocess_argv(overrides))
+        try:
+            return compose(config_name="train", overrides=preprocess_argv(overrides))
+        except ConfigCompositionException as err:
+            config_err = composition_error(err)
+            if config_err is None:
+                raise
+            raise config_err from None

@@ -13,7 +13,9 @@ from s2r_lightning.compare import metric_rows
 
 CASES = [(a, "default") for a in ("s2r", "rad", "pixel_sac", "state_sac")] + [
     ("s2r", "image"), ("s2r", "video"), ("rad", "image"), ("rad", "video"),
-]
+] + [(a, s) for a in ("curl", "sac_ae", "dbc", "drq") for s in ("default", "image", "video")]
+#: each agent's own loss term in metrics.csv
+OWN = {"curl": "train/curl/loss", "sac_ae": "train/sac_ae/loss", "dbc": "train/dbc/loss"}
 
 
 @pytest.mark.slow
@@ -35,3 +37,5 @@ def test_smoke_preset_under_three_minutes(tmp_path: Path, agent: str, setting: s
     assert [float(r["env_step"]) for r in rows if r["eval/episode_return"] != ""] == [0.0, 500.0, 1000.0]
     if agent.startswith("s2r"):
         assert any(r.get("train/s2r/loss") for r in rows)
+    if agent in OWN:
+        assert any(r.get(OWN[agent]) for r in rows)

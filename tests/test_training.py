@@ -87,15 +87,20 @@ def test_cli_smoke_each_agent(tmp_path: Path, agent: str) -> None:
         assert any(r.get(key, "") != "" for r in rows), key
 
 
+@pytest.mark.parametrize("agent", ["s2r", "curl", "sac_ae", "dbc", "drq"])
 @pytest.mark.parametrize("setting", ["image", "video"])
-def test_cli_smoke_s2r_distractor_settings(tmp_path: Path, setting: str) -> None:
+def test_cli_smoke_distractor_settings(tmp_path: Path, setting: str, agent: str) -> None:
     run_dir = tmp_path / "run"
     proc = subprocess.run(
-        [sys.executable, "-m", "s2r_lightning.train", "agent=s2r", f"setting={setting}", f"run_dir={run_dir}", *TINY],
+        [sys.executable, "-m", "s2r_lightning.train", f"agent={agent}", f"setting={setting}", f"run_dir={run_dir}",
+         *TINY, "agent.image_size=32", "steps=80", "eval.every=40"],
         cwd=tmp_path, capture_output=True, text=True, timeout=300,
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
-    assert (run_dir / "videos" / "eval_000000160.mp4").is_file()
+    assert (run_dir / "videos" / "eval_000000080.mp4").is_file()
+    rows = read_rows(run_dir / "metrics.csv")
+    for key in OWN_TERMS.get(agent, []):
+        assert any(r.get(key, "") != "" for r in rows), key
 
 
 def test_non_finite_loss_stops_the_run_and_keeps_the_last_checkpoint(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:

@@ -3,6 +3,7 @@
 # (curl 8416d6e); choices and deviations: docs/fidelity.md.
 defaults:
   - _base
+  - /aux_curl_schema@aux    # the types of aux's keys (s2r_lightning/schema.py)
   - _self_
 name: curl
 augment: crop                # 100x100 frames, two independent 84x84 crops: anchor (view 1) and positive (view 2)

@@ -5,6 +5,7 @@
 # shared/reference/baselines.md section 3 (deep_bisim4control 5967b6d); docs/fidelity.md.
 defaults:
   - _base
+  - /aux_dbc_schema@aux    # the types of aux's keys (s2r_lightning/schema.py)
   - _self_
 name: dbc
 augment: identity            # no augmentation: 84x84 frames as rendered

@@ -1,6 +1,7 @@
 # S2R + SAC (the paper): RAD plus the multi-view CEB auxiliary loss (Eq. 14) on N crop views.
 defaults:
   - _base
+  - /aux_s2r_schema@aux    # the types of aux's keys (s2r_lightning/schema.py)
   - _self_
 name: s2r
 augment: crop

@@ -3,6 +3,7 @@
 # Facts: shared/reference/baselines.md section 2 (pytorch_sac_ae 7fa560e); docs/fidelity.md.
 defaults:
   - _base
+  - /aux_sac_ae_schema@aux    # the types of aux's keys (s2r_lightning/schema.py)
   - _self_
 name: sac_ae
 augment: identity            # no augmentation: the encoder sees the 84x84 frames as rendered

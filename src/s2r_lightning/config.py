@@ -15,6 +15,8 @@ from typing import Any
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
+from s2r_lightning import schema as _schema  # registers the typed schema with Hydra's ConfigStore
+
 CONF_DIR = Path(__file__).resolve().parent / "conf"
 if not CONF_DIR.is_dir():  # editable / source checkout: conf/ sits at the repository root
     CONF_DIR = Path(__file__).resolve().parents[2] / "conf"
@@ -61,6 +63,15 @@ def group_options(group: str) -> list[str]:
 HIDDEN_OPTIONS = {"task": {"generic"}}
 
 
+def without_internal_options(completion: str) -> str:
+    """Hydra's tab-completion answer without the `group=option` words --help does not offer."""
+    def internal(word: str) -> bool:
+        group, _, option = word.partition("=")
+        return group in GROUPS and (option.startswith("_") or option in HIDDEN_OPTIONS.get(group, set()))
+
+    return "".join(w for w in re.split(r"(\s+)", completion) if not internal(w))
+
+
 def help_text() -> str:
     """`--help`: the choices a user can make (not the internal `_base` / `generic` files)."""
     lines = ["usage: python -m s2r_lightning.train [group=option ...] [key=value ...] [-m for a sweep]", "",
@@ -76,12 +87,13 @@ def help_text() -> str:
 
 
 def preprocess_argv(argv: Sequence[str]) -> list[str]:
-    """Check group choices; map `task=<domain_task>` without a file to `task=generic task.name=...`."""
+    """Check group choices; map `task=<domain_task>` without a file to `task=generic task.name=...`;
+    `key=value` overrides as `schema.check_override` has them."""
     out: list[str] = []
     for arg in argv:
         m = re.fullmatch(r"(\+{0,2})(task|agent|setting|trainer|logger|preset)=(.*)", arg)
         if not m:
-            out.append(arg)
+            out.append(_schema.check_override(arg))  # strict booleans; steps=1e5 -> steps=100000
             continue
         group, value = m.group(2), m.group(3)
         options = group_options(group)
@@ -211,6 +223,8 @@ def validate(cfg: DictConfig) -> None:
     _check(cfg, "checkpoint.every", _int(1), "an integer >= 1 (env steps)")
     _check(cfg, "checkpoint.keep_last", _int(1), "an integer >= 1")
     _check(cfg, "logger.log_every", _int(1), "an integer >= 1 (updates)")
+    if OmegaConf.select(cfg, "logger.wandb", default=None) is not None:  # logger=wandb
+        _check(cfg, "logger.wandb.mode", _choice("offline", "online", "disabled"), "offline, online, disabled")
     a = "agent."
     _check(cfg, a + "obs", _choice("pixels", "state"), "pixels, state")
     aug = _check(cfg, a + "augment", _choice("crop", "translate", "shift", "identity"), "crop, translate, shift, identity")

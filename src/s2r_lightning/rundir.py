@@ -22,7 +22,7 @@ from pathlib import Path
 
 LOCK_NAME = ".lock"
 #: what a run writes into its directory (besides the lock and checkpoints)
-RUN_OUTPUTS = ("config.yaml", "metrics.csv", "eval.csv", "tensorboard", "videos", "replay")
+RUN_OUTPUTS = ("config.yaml", "metrics.csv", "eval.csv", "tensorboard", "videos", "replay", "wandb", "wandb_run_id")
 ABANDONED = "abandoned_start"
 
 

@@ -111,6 +111,10 @@ def _loggers(cfg: DictConfig, resume_step: int | None) -> list[Any]:
         # purge_step: TensorBoard hides events a killed run wrote after its last checkpoint.
         extra = {"purge_step": resume_step + 1} if resume_step is not None else {}
         loggers.append(RunTensorBoardLogger(save_dir=cfg.run_dir, name="tensorboard", version="", default_hp_metric=False, **extra))
+    if cfg.logger.get("wandb") is not None:  # logger=wandb (conf/logger/wandb.yaml)
+        from s2r_lightning.loggers import wandb_logger
+
+        loggers.append(wandb_logger(OmegaConf.to_container(cfg, resolve=True), resuming=resume_step is not None))
     return loggers
 
 
@@ -147,13 +151,14 @@ def resolved_precision(cfg: DictConfig) -> str:
 
 def _trainer(cfg: DictConfig, callbacks: list[L.Callback], resume_step: int | None) -> L.Trainer:
     t = cfg.trainer
+    loggers = _loggers(cfg, resume_step)  # outside the try: its ConfigError is not the Trainer's
     try:
         return L.Trainer(
             max_epochs=1, accelerator=t.accelerator, devices=t.devices, num_nodes=t.num_nodes,
             # Always 32-true for Lightning: the module applies its narrower bf16 policy itself
             # (encoder only, s2r_lightning.precision); Lightning's plugin would autocast the MLPs.
             strategy=_strategy(t), precision="32-true", deterministic=t.deterministic,
-            logger=_loggers(cfg, resume_step) or False, callbacks=callbacks, enable_checkpointing=False,
+            logger=loggers or False, callbacks=callbacks, enable_checkpointing=False,
             plugins=[RunDirCheckpointIO(last_good=Path(cfg.run_dir) / "checkpoints" / "last.ckpt")],
             enable_progress_bar=False, enable_model_summary=False, num_sanity_val_steps=0,
             limit_val_batches=0, log_every_n_steps=1, default_root_dir=cfg.run_dir,
@@ -301,7 +306,34 @@ def _hydra_entry() -> None:
             print(f"error: {err}", file=sys.stderr)
             raise SystemExit(1) from None
 
-    _main()
+    # Hydra reports a composition error itself (several lines, exit 1) in run_and_report, before
+    # any task runs: the schema's type and key errors become one line and exit 2 instead, for a
+    # run, a sweep and --cfg job alike. Other errors keep Hydra's report.
+    from hydra._internal import utils as hydra_utils
+    from hydra.errors import ConfigCompositionException
+
+    from s2r_lightning.schema import composition_error
+
+    report = hydra_utils.run_and_report
+
+    def run_and_report(func: Any) -> Any:
+        def composed() -> Any:
+            try:
+                return func()
+            except ConfigCompositionException as err:
+                config_err = composition_error(err)
+                if config_err is None:
+                    raise
+                print(f"error: {config_err}", file=sys.stderr)
+                raise SystemExit(2) from None
+
+        return report(composed)
+
+    hydra_utils.run_and_report = run_and_report
+    try:
+        _main()
+    finally:
+        hydra_utils.run_and_report = report
 
 
 def main() -> None:
@@ -312,6 +344,20 @@ def main() -> None:
         return
     try:
         sys.argv[1:] = preprocess_argv(sys.argv[1:])
+        if {"-sc", "--shell-completion"} & set(sys.argv[1:]) and any(a.startswith("query=") for a in sys.argv[1:]):
+            # tab completion: Hydra's candidates without the internal options (agent=_base, task=generic)
+            import contextlib
+            import io
+
+            from s2r_lightning.config import without_internal_options
+
+            out = io.StringIO()
+            try:
+                with contextlib.redirect_stdout(out):
+                    _hydra_entry()
+            finally:
+                print(without_internal_options(out.getvalue()), end="")
+            return
         _hydra_entry()
     except ConfigError as err:
         print(f"error: {err}", file=sys.stderr)
