@@ -73,6 +73,56 @@ def test_gradient_routing_s2r() -> None:
     assert seen["aux_loss"] == {"convs", "critic_head", "aux"}
 
 
+def _baseline_module(name: str) -> SACModule:
+    from s2r_lightning.losses.curl import CURLLoss
+    from s2r_lightning.losses.dbc import DBCLoss
+    from s2r_lightning.losses.sac_ae import SACAELoss
+
+    if name == "curl":
+        return SACModule(obs_shape=(9, 24, 24), action_dim=2, hp=SACHyper(hidden_dim=32, crop_size=20), aux=CURLLoss(50))
+    hp = SACHyper(hidden_dim=32, augment="identity", crop_size=24, feature_tanh=name == "sac_ae")
+    aux = SACAELoss((9, 24, 24), feature_dim=50) if name == "sac_ae" else DBCLoss(50, 2, hidden_dim=16)
+    return SACModule(obs_shape=(9, 24, 24), action_dim=2, hp=hp, aux=aux)
+
+
+@pytest.mark.parametrize("name", ["curl", "sac_ae", "dbc"])
+def test_gradient_routing_of_each_baseline(name: str) -> None:
+    """In the whole module: the aux loss moves the online encoder and the aux's own networks,
+    never a target, the actor or the Q heads; the RL losses route as for RAD."""
+    seen = record_routing(_baseline_module(name))
+    assert seen["critic_loss"] == {"convs", "critic_head", "critic_q"}
+    assert seen["actor_loss"] == {"actor", "actor_head"}
+    assert seen["alpha_loss"] == {"log_alpha"}
+    assert seen["aux_loss"] == {"convs", "critic_head", "aux"}
+
+
+def test_curl_double_step_moves_the_encoder_twice_on_one_gradient() -> None:
+    """encoder_double_step (CURL's original): one more Adam step of the encoder per aux update,
+    on the same gradient; W and everything else as with the single step."""
+    from s2r_lightning.losses.curl import CURLLoss
+
+    torch.manual_seed(0)
+    single = _baseline_module("curl")
+    double = SACModule(obs_shape=(9, 24, 24), action_dim=2, hp=single.hp, aux=CURLLoss(50, encoder_double_step=True))
+    double.load_state_dict(single.state_dict())
+    assert len(single.configure_optimizers()) == 4 and len(double.configure_optimizers()) == 5
+    for m in (single, double):
+        torch.manual_seed(1)
+        m.update(random_batch())
+    extra = double._optimizers()[4]
+    # The extra Adam took exactly one step, over the encoder only, and on the aux gradient: its
+    # first step is lr * g / (|g| + eps) per weight (bias-corrected moments of one gradient).
+    enc = list(double.critic.encoder.parameters())
+    assert [p for g in extra.param_groups for p in g["params"]] == enc
+    assert all(int(extra.state[p]["step"]) == 1 for p in enc)
+    w = next(p for p in enc if p.dim() == 4)
+    g = extra.state[w]["exp_avg"] / (1 - 0.9)  # = the gradient it stepped on
+    expected = single.critic.encoder.convs.net[0].weight.detach() - 1e-3 * g / (g.abs() + 1e-8)
+    torch.testing.assert_close(w.detach(), expected, rtol=1e-4, atol=1e-6)
+    # W (the aux's own parameter) moved identically: it is not in the extra optimiser
+    torch.testing.assert_close(double.aux.W.detach(), single.aux.W.detach())
+
+
 def test_state_sac_routing() -> None:
     m = SACModule(obs_shape=(5,), action_dim=2, hp=SACHyper(hidden_dim=16, augment="identity"))
     groups = param_groups(m)
