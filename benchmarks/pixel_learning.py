@@ -33,7 +33,7 @@ runs/bench_pixel_quick, never to docs/.
 
     python benchmarks/pixel_learning.py [--quick] [--tasks cartpole_swingup] [--agents rad s2r]
         [--seeds 1] [--precision bf16-mixed] [--steps 100000] [--out runs/bench_pixel]
-        [--include DIR ...] [--docs docs/benchmarks.md] [--png docs/bench_pixel_curves.png]
+        [--include DIR ...] [--docs docs/benchmarks.md] [--section NAME] [--png docs/bench_pixel_curves.png]
         [--set KEY=VALUE ...]
 
 The last line printed is one JSON object with every figure.
@@ -272,13 +272,21 @@ def table(summary: dict[str, Any], steps: int) -> list[str]:
     return lines
 
 
-def write_docs(path: Path, lines: list[str]) -> None:
+def markers(section: str | None) -> tuple[str, str]:
+    """The begin / end markers of a docs section (`--section NAME`: several tables in one file)."""
+    if not section:
+        return BEGIN, END
+    return f"<!-- pixel_learning:{section}:begin -->", f"<!-- pixel_learning:{section}:end -->"
+
+
+def write_docs(path: Path, lines: list[str], section: str | None = None) -> None:
     """Replace the marked section of `path` (appended when the markers are absent)."""
+    begin, end = markers(section)
     text = path.read_text() if path.is_file() else ""
-    block = "\n".join([BEGIN, *lines, END])
-    if BEGIN in text and END in text:
-        head, rest = text.split(BEGIN, 1)
-        text = head + block + rest.split(END, 1)[1]
+    block = "\n".join([begin, *lines, end])
+    if begin in text and end in text:
+        head, rest = text.split(begin, 1)
+        text = head + block + rest.split(end, 1)[1]
     else:
         text = text.rstrip() + "\n\n" + block + "\n"
     path.write_text(text)
@@ -301,6 +309,7 @@ def main() -> None:
     p.add_argument("--png", type=Path, default=None, help="curves (default docs/bench_pixel_curves.png)")
     p.add_argument("--report-only", action="store_true", help="run nothing: report what the directories hold")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="extra CLI override")
+    p.add_argument("--section", default=None, help="docs section name (markers pixel_learning:NAME:begin/end)")
     a = p.parse_args()
     a.steps = a.steps or (QUICK["steps"] if a.quick else 100000)
     if a.quick:
@@ -350,7 +359,7 @@ def main() -> None:
             f"{os.cpu_count()} cores; {time.strftime('%Y-%m-%d')}. Final = the deterministic evaluation "
             "(10 episodes) at the budget; wall = training wall time of the run.", "", *lines, "",
             f"![pixel learning curves]({rel})",
-        ])  # fmt: skip
+        ], a.section)  # fmt: skip
     failed = [r.key for r in runs if r.returncode not in (None, 0)]
     print(json.dumps({
         "summary": {k: {kk: vv for kk, vv in v.items()} for k, v in summary.items()},

@@ -21,3 +21,13 @@ def random_batch(
         not_done=torch.ones(batch, 1),
         discount=torch.full((batch, 1), 0.99),
     )
+
+
+def perturb(module: torch.nn.Module, seed: int) -> None:
+    """Move a network away from its online copy (or its initialisation) by noise of ~30 % of each
+    parameter's scale, so that a loss using the wrong network gives other values than the hand
+    computation."""
+    g = torch.Generator().manual_seed(seed)
+    with torch.no_grad():
+        for p in module.parameters():
+            p.add_(0.3 * torch.randn(p.shape, generator=g) * (p.abs().mean() + 0.05))

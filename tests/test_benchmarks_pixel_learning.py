@@ -46,3 +46,14 @@ def test_docs_section_is_replaced_in_place(pl, tmp_path: Path) -> None:
     fresh = tmp_path / "c.md"
     pl.write_docs(fresh, ["x"])
     assert fresh.read_text().strip().endswith(pl.END)
+
+
+def test_named_sections_are_kept_apart(pl, tmp_path: Path) -> None:
+    doc = tmp_path / "b.md"
+    doc.write_text(f"{pl.BEGIN}\nmain\n{pl.END}\n")
+    pl.write_docs(doc, ["baselines v1"], "baselines")
+    pl.write_docs(doc, ["baselines v2"], "baselines")
+    text = doc.read_text()
+    begin, end = pl.markers("baselines")
+    assert text.count(begin) == 1 and "baselines v2" in text and "baselines v1" not in text
+    assert f"{pl.BEGIN}\nmain\n{pl.END}" in text  # the unnamed section is untouched

@@ -9,6 +9,7 @@ import math
 import numpy as np
 import pytest
 import torch
+from helpers import perturb as _perturb
 from helpers import random_batch
 from omegaconf import OmegaConf
 from torch import nn
@@ -20,15 +21,6 @@ from s2r_lightning.nets.encoder import PixelEncoder, set_encoder_precision
 
 B, F, C, HW, A = 5, 6, 9, 24, 2  # batch, feature, 3x3 frame stack, crop 24, action
 P = "train/curl/"
-
-
-def _perturb(module: nn.Module, seed: int) -> None:
-    """Move the target encoder away from the online one, so that a loss computing its keys with
-    the online encoder gives other values than the hand computation."""
-    g = torch.Generator().manual_seed(seed)
-    with torch.no_grad():
-        for p in module.parameters():
-            p.add_(0.3 * torch.randn(p.shape, generator=g) * (p.abs().mean() + 0.05))
 
 
 def encoders() -> tuple[PixelEncoder, PixelEncoder]:

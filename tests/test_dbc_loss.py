@@ -8,6 +8,7 @@ import math
 
 import pytest
 import torch
+from helpers import perturb as _perturb
 from helpers import random_batch
 from omegaconf import OmegaConf
 
@@ -26,15 +27,6 @@ PERM = torch.tensor([3, 0, 4, 1, 2])  # no fixed point: every pair has two disti
 # Rewards with differences both below and above 1: both branches of smooth_l1 are hit.
 REWARD = torch.tensor([[0.1], [2.5], [0.7], [-1.0], [0.3]])
 TRANSITIONS = ("probabilistic", "deterministic")
-
-
-def _perturb(module: torch.nn.Module, seed: int) -> None:
-    """Move a network away from its initialisation (or its online copy), so that a loss using
-    the wrong network, or a formula ignoring a parameter, gives other values."""
-    g = torch.Generator().manual_seed(seed)
-    with torch.no_grad():
-        for p in module.parameters():
-            p.add_(0.3 * torch.randn(p.shape, generator=g) * (p.abs().mean() + 0.05))
 
 
 def encoders() -> tuple[PixelEncoder, PixelEncoder]:

@@ -7,6 +7,7 @@ import copy
 import pytest
 import torch
 import torch.nn.functional as F
+from helpers import perturb as _perturb
 from helpers import random_batch
 
 import s2r_lightning.module as module_mod
@@ -45,13 +46,6 @@ def test_shift_views_are_windows_of_the_padded_frame_shared_across_channels() ->
     assert not torch.equal(views[0], views[1])
     # evaluation sees the frame itself (DrQ acts on the unshifted 84x84 observation)
     assert torch.equal(eval_transform(obs, kind="shift", size=SIZE, pad=PAD), obs)
-
-
-def _perturb(module: torch.nn.Module, seed: int) -> None:
-    g = torch.Generator().manual_seed(seed)
-    with torch.no_grad():
-        for p in module.parameters():
-            p.add_(0.3 * torch.randn(p.shape, generator=g) * (p.abs().mean() + 0.05))
 
 
 def drq_module(k: int = 2, m: int = 2) -> SACModule:

@@ -6,6 +6,7 @@ import copy
 
 import pytest
 import torch
+from helpers import perturb as _perturb
 from torch.distributions import Normal, kl_divergence
 
 from s2r_lightning.losses.base import AuxBatch
@@ -20,15 +21,6 @@ from s2r_lightning.nets.s2r import GaussianMLP
 
 B, A, F, L, C, HW = 4, 3, 16, 8, 9, 24  # batch, action, feature, latent, 3x3 stack, crop 24
 BETAS = (0.3, 0.7, 1.1)
-
-
-def _perturb(module: torch.nn.Module, seed: int) -> None:
-    """Move a target network away from its online copy, so that a loss computing the targets
-    with the online networks gives other values than the hand computation."""
-    g = torch.Generator().manual_seed(seed)
-    with torch.no_grad():
-        for p in module.parameters():
-            p.add_(0.3 * torch.randn(p.shape, generator=g) * (p.abs().mean() + 0.05))
 
 
 def encoders() -> tuple[PixelEncoder, PixelEncoder]:

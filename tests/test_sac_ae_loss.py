@@ -7,6 +7,7 @@ import copy
 
 import pytest
 import torch
+from helpers import perturb as _perturb
 from torch import nn
 
 from s2r_lightning.losses.base import AuxBatch
@@ -16,15 +17,6 @@ from s2r_lightning.nets.encoder import PixelEncoder, conv_out_size, set_encoder_
 
 B, C, HW, F, NF = 3, 9, 24, 6, 8  # batch, 3x3 stack, image, feature, filters
 LAMBDA = 0.3  # large enough that a wrong latent term moves the loss beyond assert_close's tolerance
-
-
-def _perturb(module: nn.Module, seed: int) -> None:
-    """Move a target network away from its online copy, so that a loss reading the target
-    encoder gives other values than one reading the online encoder."""
-    g = torch.Generator().manual_seed(seed)
-    with torch.no_grad():
-        for p in module.parameters():
-            p.add_(0.3 * torch.randn(p.shape, generator=g) * (p.abs().mean() + 0.05))
 
 
 def encoders() -> tuple[PixelEncoder, PixelEncoder]:
