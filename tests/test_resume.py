@@ -45,7 +45,8 @@ def _interrupt(run_b: Path, sig: int, cwd: Path, precision: str) -> tuple[int, s
     proc = subprocess.Popen(cli(run_b, precision=precision), cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     target = run_b / "checkpoints" / "step_000000080.ckpt"
     deadline = time.time() + 240
-    while not target.exists() and proc.poll() is None and time.time() < deadline:
+    last = target.with_name("last.ckpt")  # the step file is named last.ckpt just after it is written
+    while not last.exists() and proc.poll() is None and time.time() < deadline:
         time.sleep(0.02)
     assert target.exists(), "no periodic checkpoint was written"
     proc.send_signal(sig)

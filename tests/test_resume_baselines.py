@@ -32,7 +32,8 @@ def test_baseline_killed_and_resumed_equals_the_uninterrupted_run(tmp_path: Path
     proc = subprocess.Popen(cli(agent, run), cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     target = run / "checkpoints" / "step_000000080.ckpt"
     deadline = time.time() + 240
-    while not target.exists() and proc.poll() is None and time.time() < deadline:
+    last = target.with_name("last.ckpt")  # the step file is named last.ckpt just after it is written
+    while not last.exists() and proc.poll() is None and time.time() < deadline:
         time.sleep(0.02)
     assert target.exists(), "no periodic checkpoint was written"
     proc.send_signal(signal.SIGKILL)
