@@ -6,11 +6,11 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
 from cfg import TINY
+from helpers import interrupt_after_first_checkpoint
 
 from s2r_lightning.compare import first_difference, metric_rows
 
@@ -42,16 +42,7 @@ def reference(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathF
 
 def _interrupt(run_b: Path, sig: int, cwd: Path, precision: str) -> tuple[int, str, str]:
     """Start a run, send `sig` once its first periodic checkpoint exists; (exit code, out, err)."""
-    proc = subprocess.Popen(cli(run_b, precision=precision), cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-    target = run_b / "checkpoints" / "step_000000080.ckpt"
-    deadline = time.time() + 240
-    last = target.with_name("last.ckpt")  # the step file is named last.ckpt just after it is written
-    while not last.exists() and proc.poll() is None and time.time() < deadline:
-        time.sleep(0.02)
-    assert target.exists(), "no periodic checkpoint was written"
-    proc.send_signal(sig)
-    out, err = proc.communicate(timeout=120)
-    return proc.returncode, out.decode(), err.decode()
+    return interrupt_after_first_checkpoint(cli(run_b, precision=precision), run_b, cwd, sig)
 
 
 def _interrupt_and_resume(run_b: Path, sig: int, cwd: Path, precision: str) -> subprocess.CompletedProcess:

@@ -5,11 +5,11 @@ from __future__ import annotations
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
 from cfg import TINY
+from helpers import interrupt_after_first_checkpoint
 
 from s2r_lightning.compare import first_difference, metric_rows
 
@@ -29,16 +29,8 @@ def test_baseline_killed_and_resumed_equals_the_uninterrupted_run(tmp_path: Path
     ref = tmp_path / "ref"
     subprocess.run(cli(agent, ref), cwd=tmp_path, check=True, capture_output=True, timeout=300)
     run = tmp_path / "run"
-    proc = subprocess.Popen(cli(agent, run), cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    target = run / "checkpoints" / "step_000000080.ckpt"
-    deadline = time.time() + 240
-    last = target.with_name("last.ckpt")  # the step file is named last.ckpt just after it is written
-    while not last.exists() and proc.poll() is None and time.time() < deadline:
-        time.sleep(0.02)
-    assert target.exists(), "no periodic checkpoint was written"
-    proc.send_signal(signal.SIGKILL)
-    proc.communicate(timeout=60)
-    assert proc.returncode == -signal.SIGKILL
+    code, _, _ = interrupt_after_first_checkpoint(cli(agent, run), run, tmp_path, signal.SIGKILL)
+    assert code == -signal.SIGKILL
     done = subprocess.run(cli(agent, run, "resume=last"), cwd=tmp_path, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr[-3000:]
     # same losses (the baseline's own terms included), returns, counters and final parameters
