@@ -36,6 +36,7 @@ def test_summary_finals_goals_and_unfinished_runs(pl, tmp_path: Path) -> None:
     assert not s2r["complete"] and "final_mean" not in s2r and s2r["best"] == {1: 420.0}
     lines = pl.table(summary, 100000)
     assert any("750 ± 0" in ln and "met" in ln for ln in lines) and any("not reached" in ln for ln in lines)
+    assert lines[-1] == pl.STEP_UNIT_NOTE  # what the published column counts, under every table
 
 
 def test_docs_section_is_replaced_in_place(pl, tmp_path: Path) -> None:

@@ -42,6 +42,7 @@ def test_table_values_not_reached_and_published(tmp_path: Path) -> None:
     assert any(str(short) in s and "at 50000" in s for s in col["not_reached"])
     text = (tmp_path / "out" / "report.md").read_text()
     assert "850 ± 50 (2)" in text and "828 ± 27" in text and str(short) in text
+    assert "policy steps" in text  # the published columns' step unit is stated beside them
     assert (tmp_path / "out" / "curves_cartpole_swingup.png").is_file() and (tmp_path / "out" / "curves_grid.png").is_file()
     assert result["aggregate"].get("skipped") == "fewer than two tasks"
 

@@ -258,6 +258,7 @@ def report(root: Path, out: Path, columns: list[int], reps: int = 2000) -> dict[
     lines = [f"# Report: {len(runs)} runs under {root}", "",
              "Deterministic evaluation return (10 episodes unless the runs said otherwise); ours: mean ± s.e. over "
              "seeds (n seeds); published: the S2R paper's Table 1, mean ± std over 10 seeds.", "",
+             f"Step unit of the published columns: {published()['step_unit']}", "",
              *table_lines(summary, columns), ""]  # fmt: skip
     if agg["columns"]:
         lines += ["## Aggregate (rliable)", "",
