@@ -2,7 +2,9 @@
 
 Goals at 100k env steps (issue 9; published: S2R paper Table 1, 10 seeds): RAD cartpole_swingup
 >= 700 (published 828 +- 27), S2R cartpole_swingup >= 800 (868 +- 9) and not below RAD beyond
-seed noise; cup_catch RAD >= 800 (840 +- 179), S2R >= 900 (968 +- 6).
+seed noise; cup_catch RAD >= 800 (840 +- 179), S2R >= 900 (968 +- 6). Those published numbers
+are RAD's report, whose "100k" is most likely 100k policy steps (STEP_UNIT_NOTE, printed under
+every table; docs/benchmarks.md).
 
 Each (task, agent, precision, seed) is one training-CLI subprocess (`python -m s2r_lightning.train`)
 with the agent's own config (RAD's / the paper's settings: batch 128, 100/84 crops, action repeat
