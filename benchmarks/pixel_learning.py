@@ -56,6 +56,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from s2r_lightning.report import published
+
 REPO = Path(__file__).resolve().parents[1]
 BEGIN, END = "<!-- pixel_learning:begin -->", "<!-- pixel_learning:end -->"
 
@@ -70,13 +72,8 @@ PUBLISHED_100K: dict[tuple[str, str], tuple[float, float]] = {
     ("curl", "cartpole_swingup"): (582.0, 146.0), ("sac_ae", "cartpole_swingup"): (311.0, 11.0),
     ("pixel_sac", "cartpole_swingup"): (200.0, 72.0), ("state_sac", "cartpole_swingup"): (835.0, 22.0),
 }  # fmt: skip
-#: printed under every table: what the published column most likely counts (docs/benchmarks.md)
-STEP_UNIT_NOTE = (
-    "Published 100k: the S2R paper's Table 1 (RAD's column as RAD reported it). RAD's code counts and "
-    "evaluates in policy steps, and its 100k scores are most likely at 100k policy steps (800k env steps on "
-    "cartpole_swingup, action repeat 8: rliable issue #5, rad issues #15 and #17); ours are env steps. The "
-    "goals were set from those numbers. See 'What the published 100k counts' in docs/benchmarks.md."
-)
+#: printed under every table: what the published column most likely counts (the package's note)
+STEP_UNIT_NOTE = "Published 100k: the S2R paper's Table 1 (RAD's column as RAD reported it). " + published()["step_unit"]
 #: issue 9's goals at 100k env steps
 GOALS: dict[tuple[str, str], float] = {
     ("rad", "cartpole_swingup"): 700.0, ("s2r", "cartpole_swingup"): 800.0,
