@@ -322,3 +322,4 @@ def validate(cfg: DictConfig) -> None:
     _check(cfg, "trainer.num_nodes", _int(1), "an integer >= 1")
     _check(cfg, "trainer.precision", _choice("32-true", "bf16-mixed", "auto"), "32-true, bf16-mixed, auto")
     _check(cfg, "trainer.channels_last", lambda v: v is None or isinstance(v, bool), "null, true, false")
+    _check(cfg, "trainer.threads", lambda v: v == "auto" or _int(1)(v), "auto or an integer >= 1 (torch intra-op threads)")

@@ -162,6 +162,7 @@ class TrainerSchema:
     precision: str = "32-true"
     channels_last: bool | None = None
     deterministic: bool = False
+    threads: Any = "auto"  # auto | an integer (OmegaConf 2.3 has no Union): config.validate checks it
 
 
 @dataclass

@@ -17,7 +17,7 @@ import lightning as L
 import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
-from s2r_lightning import build, rundir
+from s2r_lightning import build, rundir, threads
 from s2r_lightning.callbacks import (
     EnvStepCheckpoint,
     EnvStepProgress,
@@ -139,6 +139,13 @@ def _device(t: DictConfig) -> Any:
     return torch.device("cuda" if wants_gpu and torch.cuda.is_available() else "cpu")
 
 
+def _cpu_ranks(t: DictConfig) -> int:
+    """Processes this run starts on this machine's CPU cores (CPU DDP ranks; 1 on a GPU)."""
+    if _device(t).type != "cpu" or not isinstance(t.devices, int):
+        return 1
+    return int(t.devices)
+
+
 def resolved_precision(cfg: DictConfig) -> str:
     """trainer.precision (`32-true` | `bf16-mixed` | `auto`) resolved for this run's device."""
     from s2r_lightning import precision
@@ -182,6 +189,10 @@ def train(cfg: DictConfig) -> dict[str, Any]:
 
 def _train(cfg: DictConfig, early: EarlySignals) -> dict[str, Any]:
     validate(cfg)
+    try:
+        threads.apply(cfg.trainer.threads, local_ranks=_cpu_ranks(cfg.trainer))
+    except ValueError as err:  # a bad S2R_JOBS_SHARING_CPUS
+        raise ConfigError(str(err)) from None
     keep_freed_memory()  # CPU updates re-mapped their activations every step (see cpu_alloc.py)
     # No banners (accelerator listings, tips, GL / MuJoCo notices): our progress and eval lines
     # say what a user needs; warnings still show.

@@ -1,0 +1,372 @@
+"""The benchmark campaign: train the jobs of a plan file in priority order, into the results ledger.
+
+    python benchmarks/campaign.py [run] [--plan benchmarks/campaign_plan.yaml] [--root DIR]
+        [--results benchmarks/results] [--jobs N] [--commit] [--quick]
+    python benchmarks/campaign.py status | pause | continue   [--root DIR]
+    make campaign [ARGS=...]
+
+`run` goes down the plan: a job already in the ledger is skipped; an unfinished one is resumed
+from its run directory (`resume=auto`: the newest loadable checkpoint); otherwise it is started.
+A finished run is written into the ledger (s2r_lightning.ledger) and, with `--commit`, committed
+on its own (only its ledger folder). SIGTERM / Ctrl+C stop cleanly: each running job is sent
+SIGTERM, checkpoints and exits, and the campaign exits after them. The jobs also get SIGTERM if
+the campaign itself dies (kill -9), so a restart finds their run directories free. Killed any
+number of times, a job loses at most the env steps since its last checkpoint.
+
+Jobs at a time: `--jobs` (default: the plan's `jobs_at_a_time`). Each job runs with
+`trainer.threads=auto` and S2R_JOBS_SHARING_CPUS=<jobs>, i.e. cores // jobs torch threads.
+`benchmarks/concurrency.py` measures which setting gives the most env steps per second.
+
+Precision `auto` in the plan means the machine's: bf16-mixed where bf16 is native (AMX /
+AVX512-BF16 CPUs, Ampere+ GPUs), else 32-true; a job that was started in one precision is
+resumed in it. A ledger entry of any precision satisfies a job (the precision is recorded and
+shown by the report), unless the job names one.
+
+`pause` / `continue` send SIGSTOP / SIGCONT to the campaign and its jobs (for timing
+measurements and test runs beside it); `status` lists every job with the env step it reached.
+
+`--quick`: the pipeline check (about two minutes on 2 cores): the plan's first two jobs with 800
+env steps in episodes of 400, 50 random policy steps and one-episode evaluations, into a
+throwaway root and ledger under runs/campaign_quick (never the repository's ledger).
+
+The last line printed is one JSON object: every job's state.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ctypes
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from s2r_lightning import ledger
+
+REPO = Path(__file__).resolve().parents[1]
+DEFAULT_PLAN = REPO / "benchmarks" / "campaign_plan.yaml"
+DEFAULT_RESULTS = REPO / "benchmarks" / "results"
+DEFAULT_ROOT = Path(os.environ.get("S2R_CAMPAIGN_ROOT", "~/s2r-runs/campaign")).expanduser()
+STATE = "campaign.json"  # in the root: the campaign's pid and its jobs' pids (pause / continue / status)
+QUICK = ["agent.init_steps=50", "env.episode_length=400"]
+QUICK_STEPS = 800
+
+
+class PlanError(ValueError):
+    """The plan file cannot be used (one line: the field and what is allowed)."""
+
+
+@dataclass
+class Job:
+    key: ledger.Key
+    steps: int
+    precision: str  # auto | 32-true | bf16-mixed
+    overrides: list[str]
+    eval_every: int
+    eval_episodes: int
+    checkpoint_every: int
+    state: str = "pending"  # pending | done | running | finished | failed | stopped
+    reached: int = 0
+    run_dir: Path | None = None
+    proc: subprocess.Popen[bytes] | None = None
+    started: float = 0.0
+    info: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def name(self) -> str:
+        k = self.key
+        return f"{k.task}/{k.label}/{k.setting}/seed_{k.seed}"
+
+
+JOB_KEYS = {"task", "agent", "seed", "setting", "variant", "precision", "steps", "set"}
+
+
+def load_plan(path: Path) -> tuple[list[Job], int]:
+    """The plan's jobs in priority order and its jobs_at_a_time."""
+    from omegaconf import OmegaConf
+    from omegaconf.errors import OmegaConfBaseException
+
+    if not path.is_file():
+        raise PlanError(f"--plan={str(path)!r} is not a file; allowed: a campaign plan YAML")
+    try:
+        plan = OmegaConf.to_container(OmegaConf.load(path), resolve=True)
+    except (OmegaConfBaseException, ValueError) as err:  # YAML syntax
+        raise PlanError(f"{path}: {str(err).splitlines()[0]}") from None
+    if not isinstance(plan, dict) or not isinstance(plan.get("jobs"), list) or not plan["jobs"]:
+        raise PlanError(f"{path}: 'jobs' must be a non-empty list of {{task, agent, seed, ...}}")
+    d = dict(plan.get("defaults") or {})
+    variants = dict(plan.get("variants") or {})
+    jobs: list[Job] = []
+    for i, spec in enumerate(plan["jobs"]):
+        where = f"{path}: jobs[{i}]"
+        if not isinstance(spec, dict) or not {"task", "agent", "seed"} <= set(spec):
+            raise PlanError(f"{where} needs task, agent and seed")
+        unknown = set(spec) - JOB_KEYS
+        if unknown:
+            raise PlanError(f"{where} has unknown key(s) {sorted(unknown)}; allowed: {sorted(JOB_KEYS)}")
+        variant = str(spec.get("variant") or "")
+        if variant and variant not in variants:
+            raise PlanError(f"{where}: variant={variant!r} is not in 'variants'; allowed: {sorted(variants) or 'none defined'}")
+        seeds = spec["seed"] if isinstance(spec["seed"], list) else [spec["seed"]]
+        for seed in seeds:
+            if not isinstance(seed, int) or seed < 0:
+                raise PlanError(f"{where}: seed={seed!r} is invalid; allowed: an integer >= 0 or a list of them")
+            precision = str(spec.get("precision", d.get("precision", "auto")))
+            if precision not in ("auto", "32-true", "bf16-mixed"):
+                raise PlanError(f"{where}: precision={precision!r} is invalid; allowed: auto, 32-true, bf16-mixed")
+            key = ledger.Key(str(spec["task"]), str(spec["agent"]), int(seed), str(spec.get("setting", "default")), variant)
+            jobs.append(Job(key, int(spec.get("steps", d.get("steps", 100000))), precision,
+                            [*map(str, variants.get(variant, [])), *map(str, spec.get("set", []))],
+                            int(d.get("eval_every", 10000)), int(d.get("eval_episodes", 10)),
+                            int(d.get("checkpoint_every", 10000))))
+    names = [j.name for j in jobs]
+    dup = next((n for n in names if names.count(n) > 1), None)
+    if dup:
+        raise PlanError(f"{path}: job {dup} appears twice")
+    return jobs, int(plan.get("jobs_at_a_time", 1))
+
+
+# ---------------------------------------------------------------------------------------- state
+
+
+def machine_precision() -> str:
+    import torch
+
+    from s2r_lightning import precision
+
+    return precision.resolve("auto", torch.device("cuda" if torch.cuda.is_available() else "cpu"))
+
+
+def run_dirs(root: Path, job: Job) -> list[Path]:
+    """This job's run directories under root, one per precision it was started in."""
+    k = job.key
+    base = root / k.task / k.label / k.setting
+    return sorted(p for p in base.glob(f"*/seed_{k.seed}") if p.is_dir()) if base.is_dir() else []
+
+
+def reached(run_dir: Path) -> int:
+    """The env step of the run's last evaluation (0 when none)."""
+    rows = ledger._eval_rows(run_dir / "eval.csv")
+    return int(float(rows[-1]["env_step"])) if rows else 0
+
+
+def final_step(job: Job, run_dir: Path) -> int:
+    from omegaconf import OmegaConf
+
+    repeat = int(OmegaConf.load(run_dir / "config.yaml").task.action_repeat or 1)
+    return job.steps // repeat * repeat
+
+
+def choose_run_dir(root: Path, job: Job) -> tuple[Path, str]:
+    """(run_dir, precision): an existing start of this job continues in its own precision."""
+    if job.precision != "auto":
+        return job.key.folder(root, job.precision), job.precision
+    started = [d for d in run_dirs(root, job) if (d / "checkpoints").is_dir()]
+    if started:
+        best = max(started, key=reached)
+        return best, best.parent.name
+    p = machine_precision()
+    return job.key.folder(root, p), p
+
+
+def _die_with_parent() -> None:
+    """In the child: SIGTERM when the campaign dies (even by kill -9), so the run checkpoints."""
+    try:
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except OSError:  # not glibc Linux: the run is left to finish on its own
+        pass
+
+
+def command(job: Job, run_dir: Path, precision: str) -> list[str]:
+    k = job.key
+    return [sys.executable, "-m", "s2r_lightning.train", f"task={k.task}", f"agent={k.agent}", f"seed={k.seed}",
+            f"setting={k.setting}", f"steps={job.steps}", f"trainer.precision={precision}", "trainer.threads=auto",
+            f"run_dir={run_dir}", "resume=auto", f"eval.every={job.eval_every}", f"eval.episodes={job.eval_episodes}",
+            f"checkpoint.every={job.checkpoint_every}", "logger.progress_every_s=300", *job.overrides]
+
+
+class Campaign:
+    def __init__(self, jobs: list[Job], root: Path, results: Path, jobs_at_a_time: int, commit: bool) -> None:
+        self.jobs, self.root, self.results = jobs, root, results
+        self.slots = max(1, jobs_at_a_time)
+        self.commit = commit
+        self.stopping = False
+
+    def _write_state(self) -> None:
+        running = {j.name: j.proc.pid for j in self.jobs if j.proc is not None and j.proc.poll() is None}
+        tmp = self.root / (STATE + ".tmp")
+        tmp.write_text(json.dumps({"pid": os.getpid(), "jobs": running}))
+        tmp.replace(self.root / STATE)
+
+    def _stop(self, signum: int, frame: Any) -> None:
+        if not self.stopping:
+            print(f"[campaign] signal {signum}: stopping the running jobs at their next update (checkpoint)", flush=True)
+        self.stopping = True
+        for j in self.jobs:
+            if j.proc is not None and j.proc.poll() is None:
+                j.proc.send_signal(signal.SIGTERM)
+
+    def _start(self, job: Job) -> None:
+        run_dir, precision = choose_run_dir(self.root, job)
+        run_dir.parent.mkdir(parents=True, exist_ok=True)
+        job.run_dir, job.info["precision"] = run_dir, precision
+        cmd = command(job, run_dir, precision)
+        job.info["command"] = cmd
+        env = dict(os.environ, S2R_JOBS_SHARING_CPUS=str(self.slots))
+        how = "resume" if (run_dir / "checkpoints").is_dir() else "start"
+        print(f"[{how}] {job.name} ({precision}) at env step {reached(run_dir)} -> {run_dir}", flush=True)
+        log = (run_dir.parent / f"{run_dir.name}.log").open("ab")
+        job.proc = subprocess.Popen(cmd, cwd=REPO, env=env, stdout=log, stderr=subprocess.STDOUT,
+                                    start_new_session=True, preexec_fn=_die_with_parent)
+        log.close()  # the child holds its own descriptor
+        job.state, job.started = "running", time.time()
+
+    def _finish(self, job: Job) -> None:
+        assert job.proc is not None and job.run_dir is not None
+        rc = job.proc.returncode
+        job.proc = None
+        job.reached = reached(job.run_dir)
+        minutes = (time.time() - job.started) / 60
+        if rc == 0 and job.reached >= final_step(job, job.run_dir):
+            dest = ledger.record(job.run_dir, self.results, job.key, command=job.info["command"][1:],
+                                 overrides=job.overrides, repo=REPO, precision=job.info["precision"])
+            job.state = "finished"
+            final = ledger.entries(dest)[0].meta["final_return"]
+            print(f"[done] {job.name}: {final:.1f} at {job.reached} env steps ({minutes:.1f} min) -> {dest}", flush=True)
+            if self.commit:
+                self._commit(job, dest, final)
+        elif self.stopping:
+            job.state = "stopped"
+            print(f"[stopped] {job.name} at env step {job.reached} (exit {rc}); resumes from its last checkpoint", flush=True)
+        else:
+            job.state = "failed"
+            log = job.run_dir.parent / f"{job.run_dir.name}.log"
+            tail = log.read_text(errors="replace").strip().splitlines()[-10:]
+            print(f"[failed] {job.name} (exit {rc}) at env step {job.reached}; last lines of {log}:", flush=True)
+            print("\n".join("    " + line for line in tail), flush=True)
+
+    def _commit(self, job: Job, dest: Path, final: float) -> None:
+        rel = dest.relative_to(REPO) if dest.is_relative_to(REPO) else None
+        if rel is None:
+            return
+        msg = (f"results: {job.key.label} {job.key.task} seed {job.key.seed} ({job.info['precision']}): "
+               f"{final:.0f} at {job.reached} env steps")
+        for cmd in (["git", "add", "--", str(rel)], ["git", "commit", "-q", "-m", msg, "--", str(rel)]):
+            out = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, check=False)
+            if out.returncode != 0:
+                print(f"[campaign] warning: {' '.join(cmd[:2])} failed: {out.stderr.strip()[:200]}", flush=True)
+                return
+        print(f"[campaign] committed {rel}", flush=True)
+
+    def run(self) -> None:
+        self.root.mkdir(parents=True, exist_ok=True)
+        signal.signal(signal.SIGTERM, self._stop)
+        signal.signal(signal.SIGINT, self._stop)
+        for j in self.jobs:
+            if ledger.find(self.results, j.key, j.steps, None if j.precision == "auto" else j.precision):
+                j.state = "done"
+        todo = [j for j in self.jobs if j.state == "pending"]
+        print(f"[campaign] {len(self.jobs) - len(todo)} of {len(self.jobs)} jobs in the ledger; "
+              f"{self.slots} at a time; root {self.root}", flush=True)
+        while True:
+            running = [j for j in self.jobs if j.state == "running"]
+            for j in running:
+                if j.proc is not None and j.proc.poll() is not None:
+                    self._finish(j)
+            running = [j for j in self.jobs if j.state == "running"]
+            pending = [j for j in self.jobs if j.state == "pending"]
+            if not self.stopping:
+                for j in pending[: self.slots - len(running)]:
+                    self._start(j)
+            self._write_state()
+            if not any(j.state == "running" for j in self.jobs) and (self.stopping or not pending):
+                break
+            time.sleep(2.0)
+        (self.root / STATE).unlink(missing_ok=True)
+
+
+# ---------------------------------------------------------------------------------------- CLI
+
+
+def status(jobs: list[Job], root: Path, results: Path) -> list[dict[str, Any]]:
+    out = []
+    for j in jobs:
+        entry = ledger.find(results, j.key, j.steps, None if j.precision == "auto" else j.precision)
+        if entry is not None:
+            row = {"job": j.name, "state": "done", "precision": entry.meta.get("precision"),
+                   "source": entry.meta.get("source"), "final": entry.meta.get("final_return")}
+        else:
+            dirs = run_dirs(root, j)
+            best = max(dirs, key=reached) if dirs else None
+            row = {"job": j.name, "state": "partial" if best and reached(best) else "pending",
+                   "reached": reached(best) if best else 0, "precision": best.parent.name if best else None}
+        out.append(row)
+    return out
+
+
+def signal_campaign(root: Path, sig: int) -> dict[str, Any]:
+    state_file = root / STATE
+    if not state_file.is_file():
+        raise PlanError(f"no campaign is running under --root={str(root)!r} (no {STATE})")
+    state = json.loads(state_file.read_text())
+    pids = [int(state["pid"]), *map(int, state["jobs"].values())]
+    sent = []
+    for pid in pids:
+        try:
+            os.kill(pid, sig)
+            sent.append(pid)
+        except ProcessLookupError:
+            pass
+    return {"signalled": sent}
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("action", nargs="?", default="run", choices=["run", "status", "pause", "continue"])
+    p.add_argument("--plan", type=Path, default=DEFAULT_PLAN)
+    p.add_argument("--root", type=Path, default=None, help="run directories (default: $S2R_CAMPAIGN_ROOT or ~/s2r-runs/campaign)")
+    p.add_argument("--results", type=Path, default=None, help="the ledger (default: benchmarks/results)")
+    p.add_argument("--jobs", type=int, default=None, help="jobs at a time (default: the plan's jobs_at_a_time)")
+    p.add_argument("--commit", action="store_true", help="git-commit each finished run's ledger folder")
+    p.add_argument("--quick", action="store_true", help="pipeline check: two tiny jobs into runs/campaign_quick")
+    a = p.parse_args(argv)
+    try:
+        if a.jobs is not None and a.jobs < 1:
+            raise PlanError(f"--jobs={a.jobs} is invalid; allowed: an integer >= 1")
+        jobs, slots = load_plan(a.plan)
+        root = a.root.expanduser() if a.root else DEFAULT_ROOT
+        results = a.results or DEFAULT_RESULTS
+        if a.quick:
+            base = REPO / "runs" / "campaign_quick"
+            shutil.rmtree(base, ignore_errors=True)
+            root, results = base / "runs", base / "results"
+            jobs = jobs[:2]
+            for j in jobs:
+                j.steps, j.eval_every, j.eval_episodes, j.checkpoint_every = QUICK_STEPS, QUICK_STEPS, 1, 400
+                j.overrides = [*j.overrides, *QUICK]
+            a.commit = False
+        if a.action in ("pause", "continue"):
+            out = signal_campaign(root, signal.SIGSTOP if a.action == "pause" else signal.SIGCONT)
+            print(json.dumps(out))
+            return 0
+        if a.action == "run":
+            Campaign(jobs, root, results, a.jobs or slots, a.commit).run()
+    except PlanError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    rows = status(jobs, root, results)
+    for r in rows:
+        print(f"  {r['job']:<48} {r['state']:<8} " + (f"{r['final']:.1f} ({r['precision']}, {r['source']})"
+              if r["state"] == "done" else f"{r['reached']} env steps" + (f" ({r['precision']})" if r["precision"] else "")))
+    print(json.dumps({"root": str(root), "results": str(results), "jobs": rows}))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

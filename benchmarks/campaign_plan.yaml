@@ -1,0 +1,39 @@
+# The benchmark campaign's plan (benchmarks/campaign.py): jobs in priority order. A job already in
+# the ledger (benchmarks/results) is skipped, an unfinished one resumed, the next one started.
+# Units: steps are ENV steps (policy steps x action repeat), the true DMControl-100k budget.
+defaults:
+  steps: 100000
+  precision: auto          # the machine's: bf16-mixed where bf16 is native, else 32-true
+  eval_every: 10000        # env steps between evaluations (and at 0 and the end)
+  eval_episodes: 10
+  checkpoint_every: 10000  # a kill loses at most this many env steps
+jobs_at_a_time: 1          # benchmarks/concurrency.py measures what is best on a machine
+variants:                  # named override sets; a variant's runs are their own ledger group
+  shared_crop: [agent.share_next_crop=true]   # s'_j cropped at s_j's offset
+jobs:
+  # 1. cartpole_swingup, S2R against RAD, seeds 1-5, interleaved so a partial campaign stays paired
+  - {task: cartpole_swingup, agent: s2r, seed: 1}
+  - {task: cartpole_swingup, agent: rad, seed: 1}
+  - {task: cartpole_swingup, agent: s2r, seed: 2}
+  - {task: cartpole_swingup, agent: rad, seed: 2}
+  - {task: cartpole_swingup, agent: s2r, seed: 3}
+  - {task: cartpole_swingup, agent: rad, seed: 3}
+  - {task: cartpole_swingup, agent: s2r, seed: 4}
+  - {task: cartpole_swingup, agent: rad, seed: 4}
+  - {task: cartpole_swingup, agent: s2r, seed: 5}
+  - {task: cartpole_swingup, agent: rad, seed: 5}
+  # 2. the next-latent target: s'_j cropped like s_j, paired with the default by seed
+  - {task: cartpole_swingup, agent: s2r, variant: shared_crop, seed: [1, 2, 3]}
+  # 3. the main command's task
+  - {task: cup_catch, agent: s2r, seed: 1}
+  - {task: cup_catch, agent: rad, seed: 1}
+  - {task: cup_catch, agent: s2r, seed: 2}
+  - {task: cup_catch, agent: rad, seed: 2}
+  - {task: cup_catch, agent: s2r, seed: 3}
+  - {task: cup_catch, agent: rad, seed: 3}
+  # 5. distracting backgrounds (paper Sec. 5.1), evaluated in the setting
+  - {task: cartpole_swingup, agent: s2r, setting: image, seed: 1}
+  - {task: cartpole_swingup, agent: rad, setting: image, seed: 1}
+  # 6. if time remains
+  - {task: walker_walk, agent: s2r, seed: 1}
+  - {task: walker_walk, agent: rad, seed: 1}

@@ -1,0 +1,183 @@
+"""The results ledger: a few kilobytes per finished run, kept in the repository, so learning
+evidence outlives the run directories (checkpoints and replay never enter it).
+
+One entry is a folder `<root>/<task>/<agent>[+<variant>]/<setting>/<precision>/seed_<n>/`:
+
+- `run.json`: identity (task, agent, variant, overrides, setting, precision, seed), budget and
+  what was reached (env steps, updates, episodes), the machine (CPU model and flags, or the GPU),
+  torch version, git commit, wall time and env steps/s, the date and the exact command.
+  `source` says where the numbers come from: `run` (recorded from a run directory by
+  `record`), `transcribed` (copied from a published table of an earlier run whose directory is
+  gone: evaluation means and stds only) or `reference_implementation` (another project's code
+  run outside this repository; its command is recorded, its code never enters the repository).
+- `eval.csv`: one row per evaluation, every episode's return when known (the run's own eval.csv).
+- `train.csv`: `env_step,return` of every training episode (runs only).
+
+`read(root)` returns every entry as a `report.RunRecord`, so `make report RUNS=<root>` builds
+its tables and curves from the ledger exactly as from run directories.
+"""
+
+from __future__ import annotations
+
+import csv
+import datetime as dt
+import json
+import platform
+import shutil
+import subprocess
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+RUN_JSON = "run.json"
+SOURCES = ("run", "transcribed", "reference_implementation")
+
+
+@dataclass(frozen=True)
+class Key:
+    """What makes two runs the same experiment (precision aside: it is recorded, not matched)."""
+
+    task: str
+    agent: str
+    seed: int
+    setting: str = "default"
+    variant: str = ""  # a named set of overrides ("" = the agent's config as shipped)
+
+    @property
+    def label(self) -> str:
+        return self.agent + (f"+{self.variant}" if self.variant else "")
+
+    def folder(self, root: Path, precision: str) -> Path:
+        return Path(root) / self.task / self.label / self.setting / precision / f"seed_{self.seed}"
+
+
+@dataclass
+class Entry:
+    """One ledger entry as read back."""
+
+    path: Path
+    meta: dict[str, Any]
+    evals: list[dict[str, Any]] = field(default_factory=list)
+
+    @property
+    def key(self) -> Key:
+        m = self.meta
+        return Key(m["task"], m["agent"], int(m["seed"]), m.get("setting", "default"), m.get("variant", ""))
+
+    @property
+    def env_steps(self) -> int:
+        return int(self.meta.get("env_steps", 0))
+
+
+def git_commit(repo: Path) -> str | None:
+    try:
+        out = subprocess.run(["git", "-C", str(repo), "rev-parse", "HEAD"], capture_output=True, text=True, check=False)
+    except OSError:  # no git on this machine
+        return None
+    return out.stdout.strip() or None
+
+
+def machine() -> dict[str, Any]:
+    """The CPU (model, bf16-relevant flags), the GPU if torch sees one, and the software."""
+    import torch
+
+    from s2r_lightning.machine import cpu_info
+
+    info: dict[str, Any] = {"cpu": cpu_info(), "torch": torch.__version__, "python": platform.python_version()}
+    if torch.cuda.is_available():
+        info["gpu"] = torch.cuda.get_device_name(0)
+    return info
+
+
+def _eval_rows(path: Path) -> list[dict[str, Any]]:
+    if not path.is_file():
+        return []
+    with path.open(newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def _train_returns(metrics: Path) -> list[tuple[float, float]]:
+    out = []
+    if metrics.is_file():
+        with metrics.open(newline="") as f:
+            for row in csv.DictReader(f):
+                if row.get("train/episode_return") and row.get("env_step"):
+                    out.append((float(row["env_step"]), float(row["train/episode_return"])))
+    return out
+
+
+def _rate_and_wall(run_dir: Path) -> tuple[float | None, float | None]:
+    """(wall seconds of training summed over resumed segments, env steps per wall second)."""
+    wall, steps = None, 0.0
+    metrics = run_dir / "metrics.csv"
+    if metrics.is_file():
+        with metrics.open(newline="") as f:
+            for row in csv.DictReader(f):
+                if row.get("perf/elapsed_s"):
+                    wall = max(wall or 0.0, float(row["perf/elapsed_s"]))
+                if row.get("env_step"):
+                    steps = max(steps, float(row["env_step"]))
+    return wall, (steps / wall if wall else None)
+
+
+def record(run_dir: Path, root: Path, key: Key, *, command: list[str], overrides: list[str], repo: Path,
+           precision: str, extra: dict[str, Any] | None = None) -> Path:
+    """Write the ledger entry of the finished run in `run_dir`; return its folder.
+
+    The entry is written to a temporary folder and renamed into place, so a kill leaves either
+    the whole entry or none (an existing entry for the same key and precision is replaced)."""
+    from omegaconf import OmegaConf
+
+    run_dir = Path(run_dir)
+    cfg = OmegaConf.load(run_dir / "config.yaml")
+    evals = _eval_rows(run_dir / "eval.csv")
+    if not evals:
+        raise ValueError(f"{run_dir}: no eval.csv rows: not a finished run")
+    last = evals[-1]
+    wall, rate = _rate_and_wall(run_dir)
+    meta: dict[str, Any] = {
+        "source": "run", "task": key.task, "agent": key.agent, "variant": key.variant, "overrides": list(overrides),
+        "setting": key.setting, "precision": precision, "seed": key.seed, "budget_env_steps": int(cfg.steps),
+        "action_repeat": int(cfg.task.action_repeat or 1), "env_steps": int(float(last["env_step"])),
+        "updates": int(float(last["updates"])), "episodes": int(float(last["episodes"])),
+        "final_return": float(last["return_mean"]), "wall_s": wall, "env_steps_per_s": rate,
+        "date": dt.datetime.now(dt.timezone.utc).strftime("%Y-%m-%d"), "git_commit": git_commit(repo),
+        "machine": machine(), "command": " ".join(command),
+    }
+    meta.update(extra or {})
+    dest = key.folder(root, precision)
+    tmp = dest.with_name(dest.name + ".tmp")
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir(parents=True)
+    shutil.copyfile(run_dir / "eval.csv", tmp / "eval.csv")
+    train = _train_returns(run_dir / "metrics.csv")
+    with (tmp / "train.csv").open("w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["env_step", "return"])
+        w.writerows([int(s), f"{r:.6g}"] for s, r in train)
+    (tmp / RUN_JSON).write_text(json.dumps(meta, indent=1, sort_keys=True) + "\n")
+    if dest.exists():
+        shutil.rmtree(dest)
+    tmp.rename(dest)
+    return dest
+
+
+def entries(root: Path) -> list[Entry]:
+    """Every entry under `root` (folders holding run.json), sorted by path."""
+    out = []
+    for meta_path in sorted(Path(root).rglob(RUN_JSON)):
+        if meta_path.parent.name.endswith(".tmp"):
+            continue  # a write a kill interrupted
+        meta = json.loads(meta_path.read_text())
+        out.append(Entry(meta_path.parent, meta, _eval_rows(meta_path.parent / "eval.csv")))
+    return out
+
+
+def find(root: Path, key: Key, budget: int, precision: str | None = None) -> Entry | None:
+    """The entry that satisfies `key` at `budget` env steps (any precision unless one is named)."""
+    for e in entries(root):
+        if e.key != key or (precision is not None and e.meta.get("precision") != precision):
+            continue
+        if e.env_steps >= budget // int(e.meta.get("action_repeat", 1)) * int(e.meta.get("action_repeat", 1)):
+            return e
+    return None
