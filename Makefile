@@ -19,7 +19,7 @@ ARGS ?=
 TRAIN_ARGS := task=$(TASK) agent=$(AGENT) setting=$(SETTING) seed=$(SEED) preset=$(PRESET) \
 	$(if $(STEPS),steps=$(STEPS)) $(if $(RUN_DIR),run_dir=$(RUN_DIR)) $(if $(RESUME),resume=$(RESUME)) $(ARGS)
 
-.PHONY: help install train eval report sweep test test-all lint bench-env bench-replay bench-update bench-state bench-pixel clean-venv
+.PHONY: results campaign help install train eval report sweep test test-all lint bench-env bench-replay bench-update bench-state bench-pixel clean-venv
 
 help: ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-14s %s\n", $$1, $$2}'
@@ -53,6 +53,13 @@ OUT ?=
 report: $(STAMP) ## Table 1, curves and rliable aggregates from run dirs: make report RUNS=runs [OUT=report]
 	$(PY) -m s2r_lightning.report "$(RUNS)" $(if $(OUT),--out "$(OUT)") $(ARGS)
 
+results: $(STAMP) ## the learning tables and curves in docs/benchmarks.md and README, from the ledger benchmarks/results
+	$(PY) -m s2r_lightning.report benchmarks/results --columns 20000 100000 --out docs/results --docs docs/benchmarks.md --summary README.md > /dev/null
+	@echo "wrote docs/results/ and the results blocks of docs/benchmarks.md and README.md"
+
+campaign: $(STAMP) ## the benchmark campaign: train benchmarks/campaign_plan.yaml's jobs into the ledger (resumable) [ARGS=--jobs 2 --commit]
+	$(PY) benchmarks/campaign.py run $(ARGS)
+
 EPISODES ?= 10
 eval: $(STAMP) ## evaluate a checkpoint: make eval CKPT=run_dir/checkpoints/last.ckpt [EPISODES=10 SETTING=image VIDEO=1]
 	@test -n "$(CKPT)" || { echo "error: CKPT is required: make eval CKPT=<run_dir>/checkpoints/last.ckpt"; exit 2; }
@@ -79,8 +86,8 @@ bench-update: $(STAMP) ## ms per update per agent vs bare encoder fwd+bwd
 bench-state: $(STAMP) ## State SAC, cartpole_swingup + cup_catch, 100k env steps, 3 seeds, learning curve
 	$(PY) benchmarks/state_sac.py $(ARGS)
 
-bench-pixel: $(STAMP) ## RAD + S2R from pixels, cartpole_swingup, 100k env steps (hours on 2 CPU cores), curves into docs/
-	$(PY) benchmarks/pixel_learning.py --docs docs/benchmarks.md $(ARGS)
+bench-pixel: $(STAMP) ## ad-hoc RAD + S2R pixel runs with curves, outside the ledger (hours on 2 CPU cores; make campaign fills the ledger)
+	$(PY) benchmarks/pixel_learning.py $(ARGS)
 
 clean-venv: ## remove .venv
 	rm -rf $(VENV)

@@ -150,3 +150,23 @@ def test_existing_run_dir_is_refused(tmp_path: Path) -> None:
     assert proc.returncode == 2
     assert "already holds a run" in proc.stderr and "resume=last" in proc.stderr and "resume=auto" in proc.stderr
     assert (run_dir / "config.yaml").read_text() == "seed: 1\n"  # untouched
+
+
+@pytest.mark.parametrize(
+    ("args", "actor_lr", "critic_lr"),
+    [(["task=cheetah_run", "agent=rad"], 2e-4, 2e-4),  # RAD's cheetah script
+     (["task=cheetah_run", "agent=s2r"], 2e-4, 2e-4),
+     (["task=cheetah_run", "agent=curl"], 2e-4, 2e-4),
+     (["task=cheetah_run", "agent=s2r_ceb"], 2e-4, 2e-4),  # ablations inherit S2R's settings
+     (["task=cheetah_run", "agent=drq"], 1e-3, 1e-3),  # one lr for every task in DrQ's config
+     (["task=cheetah_run", "agent=sac_ae"], 1e-3, 1e-3),
+     (["task=cheetah_run", "agent=dbc"], 1e-3, 1e-3),
+     (["task=cartpole_swingup", "agent=rad"], 1e-3, 1e-3),
+     (["task=cheetah_run", "agent=rad", "agent.actor_lr=5e-4"], 5e-4, 2e-4),  # the command line wins
+     (["task=cheetah_run", "agent=s2r", "agent.critic_lr=3e-3"], 2e-4, 3e-3)],
+)
+def test_a_tasks_lr_reaches_only_the_agents_that_opt_in(args: list[str], actor_lr: float, critic_lr: float) -> None:
+    from s2r_lightning import build
+
+    hp = build.hyper(compose_cfg(args))
+    assert (hp.actor_lr, hp.critic_lr) == pytest.approx((actor_lr, critic_lr))

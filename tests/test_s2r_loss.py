@@ -12,8 +12,10 @@ from torch.distributions import Normal, kl_divergence
 from s2r_lightning.losses.base import AuxBatch
 from s2r_lightning.losses.s2r import (
     MCEBLoss,
+    explained_variance,
     gaussian_kl_std_normal,
     gaussian_log_prob,
+    marginal_nll,
     mceb_objective,
 )
 from s2r_lightning.nets.encoder import PixelEncoder
@@ -156,6 +158,47 @@ def test_target_variance_is_logged() -> None:
         feats = torch.stack([tgt(batch.next_views[j]) for j in range(2)])
     torch.testing.assert_close(metrics["train/s2r/view_target_var"], feats.var(1).mean())
     torch.testing.assert_close(metrics["train/s2r/target_var"], feats.mean(0).var(0).mean())
+
+
+def test_marginal_baseline_is_the_batch_mean_prediction() -> None:
+    g = torch.Generator().manual_seed(5)
+    y = torch.randn(64, 6, generator=g) * 0.7 + 3.0
+    ones = torch.ones_like(y)
+    mean = y.mean(0, keepdim=True).expand_as(y)
+    # fixed std: the predictor's own std around the batch mean; learned: the batch std
+    torch.testing.assert_close(marginal_nll(y, ones, False), -Normal(mean, ones).log_prob(y).sum(-1))
+    sd = y.std(0, correction=0, keepdim=True).expand_as(y)
+    torch.testing.assert_close(marginal_nll(y, ones, True), -Normal(mean, sd).log_prob(y).sum(-1))
+    # the fitted Gaussian is the best constant one: never worse than unit std around the mean
+    assert marginal_nll(y, ones, True).mean() <= marginal_nll(y, ones, False).mean()
+    assert float(explained_variance(y, mean)) == pytest.approx(0.0, abs=1e-6)
+    assert float(explained_variance(y, y)) == pytest.approx(1.0)
+    assert float(explained_variance(y, mean + 0.5 * (y - mean))) == pytest.approx(0.75, abs=1e-5)
+
+
+@pytest.mark.parametrize("learn_std", [False, True])
+def test_nll_baselines_are_logged_beside_each_nll(learn_std: bool) -> None:
+    enc, tgt = encoders()
+    m = make_loss(2, learn_predictor_std=learn_std)
+    batch, eps = make_batch(2), noise(2)
+    _, metrics = m(batch, enc, tgt, **eps)
+    p = "train/s2r/"
+    with torch.no_grad():
+        feats = torch.stack([tgt(batch.next_views[j]) for j in range(2)])
+        y = feats.mean(0)  # the joint target z'
+        terms = m.compute_terms(batch, enc, tgt, **eps)
+    for part in ("latent", "reward"):
+        assert p + f"joint_nll_{part}_marginal" in metrics and p + f"joint_nll_{part}_r2" in metrics
+        for j in range(2):
+            assert p + f"view_nll_{part}_marginal_v{j}" in metrics and p + f"view_nll_{part}_r2_v{j}" in metrics
+    # the joint latent baseline scores the batch mean of the joint target z'
+    std = torch.ones_like(y) if not learn_std else y.std(0, correction=0, keepdim=True).expand_as(y)
+    want = -Normal(y.mean(0, keepdim=True).expand_as(y), std).log_prob(y).sum(-1).mean()
+    if not learn_std:
+        torch.testing.assert_close(metrics[p + "joint_nll_latent_marginal"], want)
+    else:
+        torch.testing.assert_close(metrics[p + "joint_nll_latent_marginal"], want, rtol=1e-4, atol=1e-4)
+    assert not any(v.requires_grad for v in terms.joint_baselines.values())
 
 
 @pytest.mark.parametrize(

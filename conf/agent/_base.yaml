@@ -1,4 +1,4 @@
-# SAC settings shared by every agent (RAD's defaults: shared/reference/hyperparameters.md).
+# SAC settings shared by every agent (RAD's defaults: github.com/MishaLaskin/rad, its run scripts).
 name: ???                    # the agent's name (run directory, logs)
 obs: pixels                  # pixels (stacked frames) | state (flattened proprioceptive vector)
 # networks

@@ -1,11 +1,15 @@
 # CURL (Laskin, Srinivas and Abbeel 2020): RAD's pixel SAC plus a contrastive (InfoNCE) loss
-# between two random crops of each observation. Facts: shared/reference/baselines.md section 1
-# (curl 8416d6e); choices and deviations: docs/fidelity.md.
+# between two random crops of each observation. Facts: CURL (github.com/MishaLaskin/curl,
+# commit 8416d6e); choices and deviations: docs/fidelity.md.
 defaults:
   - _base
   - /aux_curl_schema@aux    # the types of aux's keys (s2r_lightning/schema.py)
   - _self_
 name: curl
+# RAD's scripts lower the learning rates per task (cheetah_run: 2e-4): the task's value where it
+# sets one (conf/task/*.yaml), else 1e-3. A value given on the command line wins.
+actor_lr: ${s2r_or:${task.actor_lr},1.0e-3}
+critic_lr: ${s2r_or:${task.critic_lr},1.0e-3}
 augment: crop                # 100x100 frames, two independent 84x84 crops: anchor (view 1) and positive (view 2)
 crop_size: 84
 # batch_size stays 128 (run.sh and the README; the S2R paper's Table 1 compares at 128). The

@@ -2,7 +2,7 @@
 # that latent L1 distances match a bisimulation metric (reward distance + discounted distance of
 # predicted next-latent distributions), with a probabilistic transition model and a reward
 # decoder. Defaults: the original's run_local.sh (its distractor configuration). Facts:
-# shared/reference/baselines.md section 3 (deep_bisim4control 5967b6d); docs/fidelity.md.
+# deep_bisim4control (github.com/facebookresearch/deep_bisim4control, 5967b6d); docs/fidelity.md.
 defaults:
   - _base
   - /aux_dbc_schema@aux    # the types of aux's keys (s2r_lightning/schema.py)

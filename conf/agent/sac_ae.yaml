@@ -1,6 +1,6 @@
 # SAC+AE (Yarats et al. 2019): pixel SAC whose encoder is also trained to reconstruct the
 # observation through a deconvolutional decoder (a regularised autoencoder, no augmentation).
-# Facts: shared/reference/baselines.md section 2 (pytorch_sac_ae 7fa560e); docs/fidelity.md.
+# Facts: pytorch_sac_ae (github.com/denisyarats/pytorch_sac_ae, 7fa560e); docs/fidelity.md.
 defaults:
   - _base
   - /aux_sac_ae_schema@aux    # the types of aux's keys (s2r_lightning/schema.py)

@@ -3,4 +3,4 @@
 name: ???                  # e.g. hopper_stand, point_mass_easy, quadruped_walk
 action_repeat: null        # null: the domain's default (s2r_lightning.envs.DEFAULT_ACTION_REPEAT)
 critic_lr: null            # null: the agent's critic learning rate
-actor_lr: null            # per-task actor learning rate override (null: the agent's)
+actor_lr: null            # per-task actor lr, the same way

@@ -73,8 +73,8 @@ def hyper(cfg: DictConfig) -> SACHyper:
     return SACHyper(
         feature_dim=a.feature_dim, hidden_dim=a.hidden_dim, num_layers=a.num_layers,
         num_filters=a.num_filters, discount=a.discount, init_temperature=a.init_temperature,
-        actor_lr=cfg.task.actor_lr or a.actor_lr, actor_beta=a.actor_beta,
-        critic_lr=cfg.task.critic_lr or a.critic_lr, critic_beta=a.critic_beta,
+        actor_lr=a.actor_lr, actor_beta=a.actor_beta,  # a task's lr reaches only the agents that opt in (YAML)
+        critic_lr=a.critic_lr, critic_beta=a.critic_beta,
         alpha_lr=a.alpha_lr, alpha_beta=a.alpha_beta,
         aux_lr=a.aux.get("lr", 1e-3), aux_beta=a.aux.get("beta1", 0.9),
         actor_update_freq=a.actor_update_freq, log_std_min=a.log_std_min, log_std_max=a.log_std_max,

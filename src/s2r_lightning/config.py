@@ -50,8 +50,17 @@ def _sweep_suffix() -> str:
     return f"/{name.replace('/', '_')}" if name else ""
 
 
+def _first_set(value: Any, default: Any) -> Any:
+    """`${s2r_or:${task.actor_lr},1.0e-3}`: the task's value where it sets one, else the default.
+    An agent whose published settings lower a task's learning rate opts in with it in its YAML;
+    a value given on the command line replaces the interpolation, so it always wins."""
+    return default if value is None else value
+
+
 if not OmegaConf.has_resolver("s2r_sweep_suffix"):
     OmegaConf.register_new_resolver("s2r_sweep_suffix", _sweep_suffix)
+if not OmegaConf.has_resolver("s2r_or"):
+    OmegaConf.register_new_resolver("s2r_or", _first_set)
 
 
 def group_options(group: str) -> list[str]:

@@ -3,8 +3,9 @@
     python -m s2r_lightning.report RUNS [--out OUT] [--columns 100000 500000]
     make report RUNS=runs [OUT=report]
 
-Scans every run directory under RUNS (a folder holding config.yaml and metrics.csv), groups the
-runs by (task, agent, setting) and writes OUT/report.md with:
+Scans every run directory under RUNS (a folder holding config.yaml and metrics.csv) and every
+results-ledger entry (a folder holding run.json: s2r_lightning.ledger), groups the runs by
+(task, agent[+variant], setting) and writes OUT/report.md with:
 
 - a Table-1-style table: at each column (100k and 500k env steps by default) the mean +- standard
   error of the deterministic evaluation over seeds and the number of seeds, with the paper's
@@ -14,6 +15,11 @@ runs by (task, agent, setting) and writes OUT/report.md with:
   are listed by name with the env step they reached, never silently dropped;
 - learning curves, one PNG per task (`curves_<task>.png`, mean +- s.e. over seeds, one line per
   agent / setting, the published 100k / 500k points marked) and one grid of all tasks;
+- per group and column: the values per seed (with each run's precision), the IQM over seeds with
+  a 95 % bootstrap CI (rliable), and, for every agent with a `rad` group on the same task and
+  setting, the paired-by-seed difference (agent minus RAD: mean +- s.e. of the per-seed
+  differences, and in how many seeds the agent is ahead). A seed with runs in several
+  precisions counts once: the group's most common precision is taken;
 - with at least two tasks: aggregate scores per column with rliable (IQM of returns / 1000 with
   95 % stratified-bootstrap confidence intervals; agents need runs on every task, the first
   min-over-tasks seeds are used) and performance profiles (`profiles_<column>.png`).
@@ -28,6 +34,7 @@ import csv
 import json
 import math
 import statistics
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -47,6 +54,10 @@ class RunRecord:
     seed: int
     action_repeat: int
     evals: dict[float, float] = field(default_factory=dict)  # env_step -> mean eval return
+    precision: str = "?"
+    source: str = "run"  # run | transcribed | reference_implementation (ledger entries)
+    date: str = ""
+    meta: dict[str, Any] = field(default_factory=dict)  # a ledger entry's run.json
 
     @property
     def group(self) -> tuple[str, str, str]:
@@ -73,8 +84,11 @@ def read_curve(metrics: Path) -> dict[float, float]:
 
 
 def scan(root: Path) -> list[RunRecord]:
-    """Every run directory under `root` (config.yaml + metrics.csv), sorted by group and seed."""
+    """Every run directory (config.yaml + metrics.csv) and ledger entry (run.json) under `root`,
+    sorted by group and seed."""
     from omegaconf import OmegaConf
+
+    from s2r_lightning import ledger
 
     runs = []
     for config in sorted(root.rglob("config.yaml")):
@@ -84,8 +98,58 @@ def scan(root: Path) -> list[RunRecord]:
         cfg = OmegaConf.load(config)
         repeat = cfg.task.get("action_repeat") or 1
         runs.append(RunRecord(d, str(cfg.task.name), str(cfg.agent.name), str(cfg.setting.name), int(cfg.seed),
-                              int(repeat), read_curve(d / "metrics.csv")))
+                              int(repeat), read_curve(d / "metrics.csv"),
+                              precision=str(OmegaConf.select(cfg, "trainer.precision", default="?"))))
+    for e in ledger.entries(root):
+        m = e.meta
+        evals = {float(r["env_step"]): float(r["return_mean"]) for r in e.evals if r.get("return_mean")}
+        runs.append(RunRecord(e.path, m["task"], e.key.label, m.get("setting", "default"), int(m["seed"]),
+                              int(m.get("action_repeat", 1)), dict(sorted(evals.items())),
+                              precision=str(m.get("precision", "?")), source=str(m.get("source", "run")),
+                              date=str(m.get("date", "")), meta=m))
     return sorted(runs, key=lambda r: (r.group, r.seed, str(r.path)))
+
+
+def one_per_seed(members: list[RunRecord]) -> list[RunRecord]:
+    """One run per seed: where a seed has runs in several precisions, the group's most common
+    precision wins (then the newest date), so every seed counts once."""
+    counts: dict[str, int] = {}
+    for r in members:
+        counts[r.precision] = counts.get(r.precision, 0) + 1
+    best: dict[int, RunRecord] = {}
+    for r in members:
+        cur = best.get(r.seed)
+        if cur is None or (counts[r.precision], r.date) > (counts[cur.precision], cur.date):
+            best[r.seed] = r
+    return [best[s] for s in sorted(best)]
+
+
+def iqm_ci(values: list[float], reps: int = 2000, seed: int = 0) -> tuple[float, float, float]:
+    """(IQM, 95 % CI low, high) of one group's per-seed values (rliable: interquartile mean,
+    percentile bootstrap over seeds). One value: that value, a zero-width interval."""
+    import numpy as np
+
+    if len(values) == 1:
+        return values[0], values[0], values[0]
+    from rliable import library as rly
+    from rliable import metrics
+
+    scores = {"g": np.asarray(values, dtype=float)[:, None]}  # (runs, 1 task)
+    with warnings.catch_warnings():  # arch's notice about RandomState; a fixed one keeps docs stable
+        warnings.simplefilter("ignore", FutureWarning)
+        point, ci = rly.get_interval_estimates(scores, lambda x: np.array([metrics.aggregate_iqm(x)]), reps=reps,
+                                               random_state=np.random.RandomState(seed))
+    return float(point["g"][0]), float(ci["g"][0][0]), float(ci["g"][1][0])
+
+
+def paired(vals: dict[int, float], base: dict[int, float]) -> dict[str, Any] | None:
+    """Per-seed difference vals - base over the seeds both have: mean, s.e., n, ahead."""
+    seeds = sorted(set(vals) & set(base))
+    if not seeds:
+        return None
+    diffs = [vals[s] - base[s] for s in seeds]
+    mean, se = mean_se(diffs)
+    return {"seeds": seeds, "mean": mean, "se": se, "n": len(seeds), "ahead": sum(d > 0 for d in diffs)}
 
 
 def published() -> dict[str, Any]:
@@ -104,42 +168,122 @@ def mean_se(values: list[float]) -> tuple[float, float]:
     return mean, (statistics.stdev(values) / math.sqrt(len(values)) if len(values) > 1 else 0.0)
 
 
-def summarise(runs: list[RunRecord], columns: list[int]) -> dict[str, Any]:
-    """Per group and column: values per seed, mean, s.e., n, and the runs that fall short."""
+def summarise(runs: list[RunRecord], columns: list[int], reps: int = 2000) -> dict[str, Any]:
+    """Per group and column: values per seed, mean, s.e., IQM + CI, n, the paired difference to
+    RAD, and the runs that fall short."""
     pub = published()["scores"]
     out: dict[str, Any] = {}
     for group in sorted({r.group for r in runs}):
         task, agent, setting = group
-        members = [r for r in runs if r.group == group]
-        entry: dict[str, Any] = {"task": task, "agent": agent, "setting": setting, "columns": {}}
+        members = one_per_seed([r for r in runs if r.group == group])
+        entry: dict[str, Any] = {"task": task, "agent": agent, "setting": setting, "columns": {},
+                                 "sources": sorted({r.source for r in members})}
         for c in columns:
-            vals = {r.seed: v for r in members if (v := r.at(c)) is not None}
+            hits = [(r, v) for r in members if (v := r.at(c)) is not None]
+            vals = {r.seed: v for r, v in hits}
             short = [f"{r.path} (at {int(r.reached)})" for r in members if r.at(c) is None]
-            col: dict[str, Any] = {"values": vals, "n": len(vals), "not_reached": short}
+            col: dict[str, Any] = {"values": vals, "precision": {r.seed: r.precision for r, _ in hits}, "n": len(vals),
+                                   "not_reached": short}
             if vals:
                 col["mean"], col["se"] = mean_se(list(vals.values()))
-            p = pub.get(str(c), {}).get(task, {}).get(agent) if setting == "default" else None
+                col["iqm"], col["iqm_lo"], col["iqm_hi"] = iqm_ci(list(vals.values()), reps=reps)
+            p = pub.get(str(c), {}).get(task, {}).get(agent.split("+")[0]) if setting == "default" and "+" not in agent else None
             col["published"] = p
             entry["columns"][str(c)] = col
         out["/".join(group)] = entry
+    for e in out.values():  # paired by seed against RAD of the same task and setting
+        base = out.get(f"{e['task']}/rad/{e['setting']}")
+        for c, col in e["columns"].items():
+            col["vs_rad"] = None if base is None or e["agent"] == "rad" else paired(col["values"], base["columns"][c]["values"])
     return out
 
 
-def table_lines(summary: dict[str, Any], columns: list[int]) -> list[str]:
-    head = "| task | agent | setting | " + " | ".join(f"{c // 1000}k ours (n) | {c // 1000}k published" for c in columns) + " |"
-    lines = [head, "|" + "---|" * (3 + 2 * len(columns))]
+PRECISION_MARK = {"32-true": "f", "bf16-mixed": "b"}
+
+
+def _pm(mean: float, se: float, n: int, sign: bool = False) -> str:
+    """'mean ± s.e.'; one seed has no standard error: 'mean ± -'."""
+    m = f"{mean:+.0f}" if sign else f"{mean:.0f}"
+    return f"{m} ± {se:.0f}" if n > 1 else f"{m} ± -"
+
+
+def _seed_cell(col: dict[str, Any]) -> str:
+    return ", ".join(f"{v:.0f}{PRECISION_MARK.get(col['precision'][s], '?')}" for s, v in sorted(col["values"].items()))
+
+
+def table_lines(summary: dict[str, Any], columns: list[int], short: bool = True) -> list[str]:
+    """The Markdown table: per group and column, mean ± s.e. (n), IQM [95 % CI], the per-seed
+    values (f = 32-true, b = bf16-mixed), the paired difference to RAD and the published score."""
+    head = "| task | agent | setting | " + " | ".join(
+        f"{k}k mean ± s.e. (n) | {k}k IQM [95 % CI] | {k}k per seed | {k}k minus RAD, paired (ahead) | {k}k published"
+        for k in (c // 1000 for c in columns)) + " |"
+    lines = [head, "|" + "---|" * (3 + 5 * len(columns))]
     for e in summary.values():
-        cells = [e["task"], e["agent"], e["setting"]]
+        if not any(e["columns"][str(c)]["n"] for c in columns):
+            continue
+        agent = e["agent"] + (" (RAD's own code)" if e["sources"] == ["reference_implementation"] else "")
+        cells = [e["task"], agent, e["setting"]]
         for c in columns:
             col = e["columns"][str(c)]
-            cells.append(f"{col['mean']:.0f} ± {col['se']:.0f} ({col['n']})" if col["n"] else "not reached")
+            if col["n"]:
+                cells += [f"{_pm(col['mean'], col['se'], col['n'])} ({col['n']})",
+                          f"{col['iqm']:.0f} [{col['iqm_lo']:.0f}, {col['iqm_hi']:.0f}]", _seed_cell(col)]
+                d = col.get("vs_rad")
+                cells.append(f"{_pm(d['mean'], d['se'], d['n'], sign=True)} ({d['ahead']}/{d['n']})" if d else "-")
+            else:
+                cells += ["not reached", "-", "-", "-"]
             cells.append(f"{col['published'][0]:.0f} ± {col['published'][1]:.0f}" if col["published"] else "-")
         lines.append("| " + " | ".join(cells) + " |")
-    short = [(e, c, s) for e in summary.values() for c in columns for s in e["columns"][str(c)]["not_reached"]]
+    short = [(e, c, s) for e in summary.values() for c in columns for s in e["columns"][str(c)]["not_reached"]] if short else []
     if short:
         lines += ["", "Runs that have not reached a column (not in its figures):", ""]
         lines += [f"- {c // 1000}k, {e['task']} / {e['agent']} / {e['setting']}: {s}" for e, c, s in short]
     return lines
+
+
+def summary_lines(summary: dict[str, Any], column: int) -> list[str]:
+    """A short table for the README: mean ± s.e. (n) at one column and the paired gap to RAD."""
+    k = column // 1000
+    lines = [f"| task | agent | setting | {k}k env steps: mean ± s.e. (seeds) | minus RAD, paired by seed (seeds ahead) |",
+             "|---|---|---|---|---|"]
+    for e in summary.values():
+        col = e["columns"][str(column)]
+        if not col["n"]:
+            continue
+        d = col.get("vs_rad")
+        agent = e["agent"] + (" (RAD's own code)" if e["sources"] == ["reference_implementation"] else "")
+        lines.append(f"| {e['task']} | {agent} | {e['setting']} | {_pm(col['mean'], col['se'], col['n'])} ({col['n']}) | "
+                     + (f"{_pm(d['mean'], d['se'], d['n'], sign=True)} ({d['ahead']} of {d['n']})" if d else "-") + " |")
+    return lines
+
+
+def runs_lines(runs: list[RunRecord]) -> list[str]:
+    """Per ledger run: where its numbers come from, machine, date, wall time and env steps/s."""
+    lines = ["| task / agent / setting | seed | precision | source | env steps | date | machine | wall min | env steps/s |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for r in runs:
+        m = r.meta
+        if not m:
+            continue
+        mach = m.get("machine", {})
+        cpu = mach.get("cpu", {})
+        where = mach.get("gpu") or f"{cpu.get('model', '?')}" + (" (AMX)" if "amx_bf16" in cpu.get("flags", []) else "")
+        wall = f"{m['wall_s'] / 60:.0f}" if m.get("wall_s") else "-"
+        rate = f"{m['env_steps_per_s']:.1f}" if m.get("env_steps_per_s") else "-"
+        lines.append(f"| {r.task} / {r.agent} / {r.setting} | {r.seed} | {r.precision} | {r.source} | {m.get('env_steps', '?')} | "
+                     f"{r.date} | {where} | {wall} | {rate} |")
+    return lines
+
+
+def write_block(path: Path, name: str, lines: list[str]) -> None:
+    """Replace what stands between `<!-- name:begin -->` and `<!-- name:end -->` in `path`."""
+    begin, end = f"<!-- {name}:begin -->", f"<!-- {name}:end -->"
+    text = path.read_text()
+    if begin not in text or end not in text or text.index(begin) > text.index(end):
+        raise SystemExit(f"error: {path} has no '{begin}' ... '{end}' block to write into")
+    head, rest = text.split(begin, 1)
+    tail = rest.split(end, 1)[1]
+    path.write_text(head + begin + "\n" + "\n".join(lines).strip("\n") + "\n" + end + tail)
 
 
 def mean_se_curve(curves: list[dict[float, float]], xs: list[float]) -> tuple[Any, Any]:
@@ -254,12 +398,30 @@ def aggregate(runs: list[RunRecord], columns: list[int], out: Path, reps: int = 
     return result
 
 
-def report(root: Path, out: Path, columns: list[int], reps: int = 2000) -> dict[str, Any]:
+def docs_lines(root: Path, runs: list[RunRecord], summary: dict[str, Any], columns: list[int], pngs: list[Path],
+               docs: Path) -> list[str]:
+    """The generated block of the docs: one table per column, the curves and the runs."""
+    import os
+
+    lines = [f"Generated by `make results` (the report over the ledger `{root}`, {len(runs)} runs). Deterministic "
+             "evaluation return, 10 episodes per evaluation; per seed: f = 32-true, b = bf16-mixed; IQM: "
+             "interquartile mean over seeds with a 95 % percentile-bootstrap CI (rliable); paired: the agent "
+             "minus RAD over the seeds both have, mean ± s.e. of the differences (seeds where the agent is ahead). "
+             f"Published: the S2R paper's Table 1 (mean ± std, 10 seeds). {published()['step_unit']}", ""]
+    for c in columns:
+        lines += [f"**At {c // 1000}k env steps**", "", *table_lines(summary, [c], short=False), ""]
+    lines += [f"![{p.stem}]({os.path.relpath(p, docs.parent)})" for p in pngs if p.stem != "curves_grid"]
+    lines += ["", "**Runs** (machine, date and cost of each; the command of each is in its run.json)", "", *runs_lines(runs)]
+    return lines
+
+
+def report(root: Path, out: Path, columns: list[int], reps: int = 2000, docs: Path | None = None,
+           summary_into: Path | None = None) -> dict[str, Any]:
     runs = scan(root)
     if not runs:
         raise SystemExit(f"error: RUNS={root}: no run directories (config.yaml + metrics.csv) under it")
     out.mkdir(parents=True, exist_ok=True)
-    summary = summarise(runs, columns)
+    summary = summarise(runs, columns, reps=reps)
     pngs = write_curves(runs, out, columns)
     agg = aggregate(runs, columns, out, reps=reps)
     lines = [f"# Report: {len(runs)} runs under {root}", "",
@@ -279,6 +441,10 @@ def report(root: Path, out: Path, columns: list[int], reps: int = 2000) -> dict[
         lines += [f"Aggregate scores: skipped ({agg['skipped']}).", ""]
     lines += ["## Curves", "", *(f"![{p.stem}]({p.name})" for p in pngs), ""]
     (out / "report.md").write_text("\n".join(lines))
+    if docs is not None:
+        write_block(docs, "results", docs_lines(root, runs, summary, columns, pngs, docs))
+    if summary_into is not None:
+        write_block(summary_into, "results-summary", summary_lines(summary, max(columns)))
     return {"runs": len(runs), "summary": summary, "aggregate": agg, "report": str(out / "report.md"),
             "pngs": [str(p) for p in pngs]}
 
@@ -289,10 +455,16 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--out", type=Path, default=None, help="where report.md and the PNGs go (default RUNS/report)")
     p.add_argument("--columns", type=int, nargs="+", default=[100000, 500000], help="env steps of the table's columns")
     p.add_argument("--reps", type=int, default=2000, help="bootstrap replications for the aggregate CIs")
+    p.add_argument("--docs", type=Path, default=None, help="a Markdown file whose results block gets the tables")
+    p.add_argument("--summary", type=Path, default=None, help="a Markdown file whose results-summary block gets a short table")
     a = p.parse_args(argv)
     if not a.runs.is_dir():
         raise SystemExit(f"error: RUNS={a.runs} is not a directory")
-    result = report(a.runs, a.out or a.runs / "report", sorted(a.columns), reps=a.reps)
+    for flag, f in (("--docs", a.docs), ("--summary", a.summary)):
+        if f is not None and not f.is_file():
+            raise SystemExit(f"error: {flag}={f} is not a file")
+    result = report(a.runs, a.out or a.runs / "report", sorted(a.columns), reps=a.reps, docs=a.docs,
+                    summary_into=a.summary)
     print("\n".join(table_lines(result["summary"], sorted(a.columns))))
     print(f"report: {result['report']}")
     print(json.dumps(result, default=str))

@@ -32,7 +32,7 @@ import copy
 import math
 import numbers
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import torch
 from torch import nn
@@ -94,6 +94,25 @@ class MCEBTerms:
     joint_nll: torch.Tensor  # (B,): -log g_w(y | z, a)
     view_nll_parts: dict[str, torch.Tensor]
     joint_nll_parts: dict[str, torch.Tensor]
+    # Detached diagnostics per predicted part k: "<k>_marginal" (B,) / (N, B), the NLL of the best
+    # prediction that ignores z and a (see marginal_nll); "<k>_r2" () / (N,), explained variance.
+    view_baselines: dict[str, torch.Tensor] = field(default_factory=dict)
+    joint_baselines: dict[str, torch.Tensor] = field(default_factory=dict)
+
+
+def marginal_nll(y: torch.Tensor, std: torch.Tensor, learned_std: bool) -> torch.Tensor:
+    """-log N(y; batch mean of y, s) summed over the last dim: what a predictor that ignores its
+    input scores, in the predictor's own family (s = its std when fixed, the batch std of y when
+    it learns its std). A prediction NLL near this one learns nothing. y, std (B, D) -> (B,)."""
+    mu = y.mean(0, keepdim=True).expand_as(y)
+    s = y.std(0, correction=0, keepdim=True).clamp_min(1e-6).expand_as(y) if learned_std else std
+    return -gaussian_log_prob(y, mu, s)
+
+
+def explained_variance(y: torch.Tensor, pred: torch.Tensor) -> torch.Tensor:
+    """1 - SSE(pred) / SSE(batch mean): 0 = no better than the mean, 1 = exact. (B, D) -> ()."""
+    total = (y - y.mean(0, keepdim=True)).square().sum()
+    return 1.0 - (y - pred).square().sum() / total.clamp_min(1e-12)
 
 
 def _beta_values(values: float | Sequence[float], n: int, name: str) -> list[float]:
@@ -154,6 +173,7 @@ class MCEBLoss(AuxLoss):
             for _ in range(n_views)
         )
         self.fusion = fusion_net(n_views, latent_dim, hidden_dim=hidden_dim, min_std=min_std)
+        self.learn_predictor_std = bool(learn_predictor_std)  # which marginal baseline is fair
         pred_kw = {"hidden_dim": hidden_dim, "learn_std": learn_predictor_std, "min_std": min_std}
         # MIB has no view-specific prediction term: build no view predictors (unused parameters
         # would only sit in the optimiser and trip DDP's unused-parameter check).
@@ -233,13 +253,16 @@ class MCEBLoss(AuxLoss):
             # Targets are labels: no gradient may reach rho_bar, psi_bar or f_bar.
             with torch.no_grad():
                 z_next, z_next_joint = self._targets(batch, target_encoder)
-        view_parts = [
+        view_out = [
             self._nll_parts(pred, z[j], z_next[j], batch)
             for j, pred in enumerate(self.view_predictors)
         ]
-        joint_parts = self._nll_parts(self.joint_predictor, z_joint, z_next_joint, batch)
+        joint_parts, joint_base = self._nll_parts(self.joint_predictor, z_joint, z_next_joint, batch)
         parts = (
-            {k: torch.stack([p[k] for p in view_parts]) for k in joint_parts} if view_parts else {}
+            {k: torch.stack([p[k] for p, _ in view_out]) for k in joint_parts} if view_out else {}
+        )
+        view_base = (
+            {k: torch.stack([d[k] for _, d in view_out]) for k in joint_base} if view_out else {}
         )
         return MCEBTerms(
             kl=gaussian_kl_std_normal(mu, std),
@@ -251,6 +274,8 @@ class MCEBLoss(AuxLoss):
             joint_nll=sum(joint_parts.values()),  # type: ignore[arg-type]
             view_nll_parts=parts,
             joint_nll_parts=joint_parts,
+            view_baselines=view_base,
+            joint_baselines=joint_base,
         )
 
     def _targets(
@@ -275,16 +300,23 @@ class MCEBLoss(AuxLoss):
 
     def _nll_parts(
         self, predictor: nn.Module, z: torch.Tensor, z_next: torch.Tensor | None, batch: AuxBatch
-    ) -> dict[str, torch.Tensor]:
-        """-log g(y | z, a) split into its latent and reward dims: {"latent", "reward"} -> (B,)."""
+    ) -> tuple[dict[str, torch.Tensor], dict[str, torch.Tensor]]:
+        """-log g(y | z, a) split into its latent and reward dims: {"latent", "reward"} -> (B,),
+        and the detached baselines of each part (MCEBTerms.*_baselines)."""
         mean, std = predictor(torch.cat([z, batch.action], -1))  # (B, D) each
-        parts, lat = {}, 0
+        parts, base, lat = {}, {}, 0
+        targets = {}
         if z_next is not None:
             lat = z_next.shape[-1]
-            parts["latent"] = -gaussian_log_prob(z_next, mean[:, :lat], std[:, :lat])
+            targets["latent"] = (z_next, slice(0, lat))
         if self.predict != "latent":
-            parts["reward"] = -gaussian_log_prob(batch.reward, mean[:, lat:], std[:, lat:])
-        return parts
+            targets["reward"] = (batch.reward, slice(lat, None))
+        for k, (y, cols) in targets.items():
+            parts[k] = -gaussian_log_prob(y, mean[:, cols], std[:, cols])
+            with torch.no_grad():  # diagnostics only
+                base[k + "_marginal"] = marginal_nll(y, std[:, cols], self.learn_predictor_std)
+                base[k + "_r2"] = explained_variance(y, mean[:, cols])
+        return parts, base
 
     def _metrics(self, loss: torch.Tensor, terms: MCEBTerms) -> dict[str, torch.Tensor]:
         p = "train/s2r/"
@@ -297,6 +329,8 @@ class MCEBLoss(AuxLoss):
                 p + "fused_sigma_mean": terms.fused_std.mean(),
             }
             m.update({p + f"joint_nll_{k}": v.mean() for k, v in terms.joint_nll_parts.items()})
+            # beside each NLL: what ignoring the input scores, and the explained variance
+            m.update({p + f"joint_nll_{k}": v.mean() for k, v in terms.joint_baselines.items()})
             if terms.target is not None and terms.view_targets is not None:
                 # Batch variance per target dim, averaged: ~0 means the targets collapsed.
                 m[p + "target_var"] = terms.target.var(0).mean()
@@ -306,6 +340,7 @@ class MCEBLoss(AuxLoss):
             if terms.view_nll is not None:
                 per_view["view_nll"] = terms.view_nll.mean(1)
             per_view.update({f"view_nll_{k}": v.mean(1) for k, v in terms.view_nll_parts.items()})
+            per_view.update({f"view_nll_{k}": v if v.dim() == 1 else v.mean(1) for k, v in terms.view_baselines.items()})
             for name, values in per_view.items():
                 m.update({p + f"{name}_v{j}": values[j] for j in range(self.n_views)})
         return m

@@ -1,0 +1,128 @@
+"""Concurrency: how many training jobs at a time give the most env steps per second on this machine.
+
+    python benchmarks/concurrency.py [--quick] [--agent rad] [--steps 4000] [--configs 1x2 2x1 2xdefault]
+
+Each configuration `JxT` starts J identical training runs at once (the training CLI, RAD's
+cartpole_swingup settings at full network and batch size, seeds 1..J), each with T torch threads
+(`trainer.threads=T`; `default` = torch's own default, one per core, which is what a run without
+the setting gets), and measures every run's training wall time (`perf/elapsed_s`, from the
+first update to the end: no start-up, no imports). Figures per configuration:
+
+- per_job_s: each run's training wall time; slowdown = mean per-job time / the time of the run
+  alone (configuration 1x<cores>);
+- throughput: env steps of all runs / the longest run's wall time, and its ratio to the run alone.
+
+`best_jobs_at_a_time` is the J of the highest throughput: the value for the campaign plan's
+`jobs_at_a_time` on this machine. Nothing else heavy may run beside it (pause a campaign with
+`python benchmarks/campaign.py pause`). `--quick`: 800 env steps, 50 random policy steps (the
+pipeline check, ~3 minutes on 2 cores). The last printed line is one JSON object.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+from s2r_lightning.machine import cpu_info
+from s2r_lightning.threads import affinity_cores
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def parse_config(text: str) -> tuple[int, str]:
+    jobs, _, threads = text.partition("x")
+    if not jobs.isdigit() or int(jobs) < 1 or not (threads == "default" or threads.isdigit() and int(threads) >= 1):
+        raise SystemExit(f"error: --configs {text!r} is invalid; allowed: JxT with J >= 1 and T >= 1 or 'default' (e.g. 2x1)")
+    return int(jobs), threads
+
+
+def training_seconds(run_dir: Path) -> tuple[float, float]:
+    """(training wall seconds, env steps) of a finished run, from its metrics.csv."""
+    elapsed, steps = 0.0, 0.0
+    with (run_dir / "metrics.csv").open(newline="") as f:
+        for row in csv.DictReader(f):
+            if row.get("perf/elapsed_s"):
+                elapsed = max(elapsed, float(row["perf/elapsed_s"]))
+            if row.get("env_step"):
+                steps = max(steps, float(row["env_step"]))
+    return elapsed, steps
+
+
+def measure(jobs: int, threads: str, a: argparse.Namespace, work: Path) -> dict[str, Any]:
+    procs, dirs = [], []
+    env = dict(os.environ)
+    env.pop("S2R_JOBS_SHARING_CPUS", None)
+    for seed in range(1, jobs + 1):
+        run_dir = work / f"{jobs}x{threads}" / f"seed_{seed}"
+        dirs.append(run_dir)
+        cmd = [sys.executable, "-m", "s2r_lightning.train", f"task={a.task}", f"agent={a.agent}", f"seed={seed}",
+               f"steps={a.steps}", f"agent.init_steps={a.init_steps}", f"eval.every={10 * a.steps}", "eval.episodes=1",
+               "eval.video=false", "logger.progress=false", "logger.tensorboard=false", f"checkpoint.every={10 * a.steps}",
+               f"run_dir={run_dir}", "trainer.precision=32-true"]
+        if threads != "default":
+            cmd.append(f"trainer.threads={threads}")
+        else:  # torch's own default: as many threads as cores, whatever else runs
+            cmd.append(f"trainer.threads={affinity_cores()}")
+        procs.append(subprocess.Popen(cmd, cwd=REPO, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE))
+    t0 = time.perf_counter()
+    for p in procs:
+        _, err = p.communicate()
+        if p.returncode != 0:
+            raise SystemExit(f"error: a {jobs}x{threads} run failed (exit {p.returncode}): {err.decode()[-500:]}")
+    wall = time.perf_counter() - t0
+    per = [training_seconds(d) for d in dirs]
+    return {"jobs": jobs, "threads": threads, "per_job_s": [s for s, _ in per], "env_steps": [n for _, n in per],
+            "process_wall_s": wall, "throughput": sum(n for _, n in per) / max(s for s, _ in per)}
+
+
+def main(argv: list[str] | None = None) -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--quick", action="store_true")
+    p.add_argument("--agent", default="rad")
+    p.add_argument("--task", default="cartpole_swingup")
+    p.add_argument("--steps", type=int, default=4000, help="env steps per run (cartpole: 8 per policy step)")
+    p.add_argument("--init-steps", type=int, default=100, help="random policy steps before the first update")
+    p.add_argument("--configs", nargs="+", default=None, help="JxT configurations (default: 1x<cores> 2x1 2xdefault)")
+    a = p.parse_args(argv)
+    cores = affinity_cores()
+    if a.quick:
+        a.steps, a.init_steps = 800, 50
+    configs = [parse_config(c) for c in (a.configs or [f"1x{cores}", "2x1", "2xdefault"])]
+    if configs[0][0] != 1:
+        raise SystemExit("error: --configs must start with a single job (1xT): the others are measured against it")
+    results = []
+    with tempfile.TemporaryDirectory(prefix="s2r_concurrency_") as tmp:
+        for jobs, threads in configs:
+            print(f"[{jobs}x{threads}] ...", flush=True)
+            r = measure(jobs, threads, a, Path(tmp))
+            results.append(r)
+            print(f"[{jobs}x{threads}] per job {', '.join(f'{s:.0f}' for s in r['per_job_s'])} s; "
+                  f"{r['throughput']:.1f} env steps/s", flush=True)
+    alone = results[0]["per_job_s"][0]
+    for r in results:
+        r["slowdown"] = sum(r["per_job_s"]) / len(r["per_job_s"]) / alone
+        r["throughput_vs_alone"] = r["throughput"] / results[0]["throughput"]
+    best = max(results, key=lambda r: r["throughput"])
+    print("| config | per-job training s | slowdown vs alone | env steps/s (all jobs) | vs alone |")
+    print("|---|---|---|---|---|")
+    for r in results:
+        print(f"| {r['jobs']} x {r['threads']} threads | {', '.join(f'{s:.0f}' for s in r['per_job_s'])} | "
+              f"{r['slowdown']:.2f}x | {r['throughput']:.1f} | {r['throughput_vs_alone']:.2f}x |")
+    print(json.dumps({"agent": a.agent, "task": a.task, "steps": a.steps, "init_steps": a.init_steps, "cores": cores,
+                      "cpu": cpu_info(), "quick": a.quick, "configs": results, "best_jobs_at_a_time": best["jobs"],
+                      "best_config": f"{best['jobs']}x{best['threads']}",
+                      "two_jobs_each_within_2.2x": all(r["slowdown"] <= 2.2 for r in results if r["jobs"] == 2
+                                                      and r["threads"] != "default"),
+                      "date": time.strftime("%Y-%m-%d")}))
+
+
+if __name__ == "__main__":
+    main()

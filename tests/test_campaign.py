@@ -1,0 +1,119 @@
+"""The campaign: plan checks, the ledger it writes, and a kill -9 that loses nothing but the steps
+since the last checkpoint."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from cfg import TINY
+from helpers import BENCHMARKS
+
+from s2r_lightning import ledger
+from s2r_lightning.report import scan, summarise
+
+SCRIPT = BENCHMARKS / "campaign.py"
+REPO = BENCHMARKS.parent
+TINY_SET = [a for a in TINY if not a.startswith(("steps=", "eval.every=", "checkpoint.every=", "eval.episodes="))]
+
+
+def write_plan(path: Path, jobs: list[dict], **defaults: object) -> Path:
+    import yaml  # PyYAML comes with omegaconf
+
+    d = {"steps": 240, "eval_every": 80, "eval_episodes": 1, "checkpoint_every": 80, **defaults}
+    path.write_text(yaml.safe_dump({"defaults": d, "jobs_at_a_time": 1, "variants": {"wide": ["agent.hidden_dim=48"]},
+                                    "jobs": jobs}))
+    return path
+
+
+def campaign(*args: str) -> list[str]:
+    return [sys.executable, str(SCRIPT), *args]
+
+
+@pytest.mark.parametrize(
+    ("jobs", "message"),
+    [([{"task": "cartpole_swingup", "agent": "rad"}], "needs task, agent and seed"),
+     ([{"task": "cartpole_swingup", "agent": "rad", "seed": 1, "colour": "red"}], "unknown key"),
+     ([{"task": "cartpole_swingup", "agent": "rad", "seed": 1, "variant": "narrow"}], "variant='narrow'"),
+     ([{"task": "cartpole_swingup", "agent": "rad", "seed": "x"}], "seed='x'"),
+     ([{"task": "cartpole_swingup", "agent": "rad", "seed": [1, 1]}], "appears twice"),
+     ([{"task": "cartpole_swingup", "agent": "rad", "seed": 1, "precision": "fp8"}], "precision='fp8'")],
+)
+def test_bad_plans_are_one_line_errors(tmp_path: Path, jobs: list[dict], message: str) -> None:
+    plan = write_plan(tmp_path / "plan.yaml", jobs)
+    out = subprocess.run(campaign("status", "--plan", str(plan), "--root", str(tmp_path / "r")),
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 2
+    assert message in out.stderr and len(out.stderr.strip().splitlines()) == 1, out.stderr
+    assert not (tmp_path / "r").exists()
+
+
+def _wait_for(path: Path, proc: subprocess.Popen, timeout: float = 240) -> None:
+    deadline = time.time() + timeout
+    while not path.exists():
+        assert proc.poll() is None, proc.communicate()[0]
+        assert time.time() < deadline, f"{path} never appeared"
+        time.sleep(0.05)
+
+
+def test_kill_9_resumes_and_the_ledger_gets_every_job(tmp_path: Path) -> None:
+    jobs = [{"task": "cartpole_swingup", "agent": "rad", "seed": 1, "set": TINY_SET},
+            {"task": "cartpole_swingup", "agent": "rad", "seed": 2, "variant": "wide", "set": TINY_SET}]
+    plan = write_plan(tmp_path / "plan.yaml", jobs)
+    root, results = tmp_path / "runs", tmp_path / "results"
+    args = ["run", "--plan", str(plan), "--root", str(root), "--results", str(results)]
+    first = root / "cartpole_swingup" / "rad" / "default" / "32-true" / "seed_1"
+    proc = subprocess.Popen(campaign(*args), cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            env=dict(os.environ, S2R_CAMPAIGN_ROOT=str(root)))
+    _wait_for(first / "checkpoints" / "last.ckpt", proc)
+    child = json.loads((root / "campaign.json").read_text())["jobs"]["cartpole_swingup/rad/default/seed_1"]
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(timeout=30)
+    # the job got SIGTERM from its dying parent, checkpointed and left: its run_dir is free
+    deadline = time.time() + 120
+    while time.time() < deadline:
+        try:
+            os.kill(child, 0)
+        except ProcessLookupError:
+            break
+        time.sleep(0.1)
+    else:
+        pytest.fail("the job outlived the campaign killed with -9")
+    assert not (results / "cartpole_swingup").exists() or not any(results.rglob("run.json"))
+
+    out = subprocess.run(campaign(*args), cwd=REPO, capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stdout + out.stderr
+    assert "[resume] cartpole_swingup/rad/default/seed_1" in out.stdout
+    assert "[start] cartpole_swingup/rad+wide/default/seed_2" in out.stdout
+    status = json.loads(out.stdout.strip().splitlines()[-1])
+    assert [j["state"] for j in status["jobs"]] == ["done", "done"]
+
+    # the resumed run has one evaluation per due step, none lost or doubled
+    with (first / "eval.csv").open() as f:
+        assert [int(r["env_step"]) for r in csv.DictReader(f)] == [0, 80, 160, 240]
+    entries = ledger.entries(results)
+    assert {(e.key.label, e.key.seed) for e in entries} == {("rad", 1), ("rad+wide", 2)}
+    for e in entries:
+        m = e.meta
+        assert m["source"] == "run" and m["env_steps"] == 240 and m["precision"] == "32-true"
+        assert m["machine"]["cpu"]["model"] and m["machine"]["torch"]
+        assert m["wall_s"] > 0 and m["env_steps_per_s"] > 0 and "trainer.threads=auto" in m["command"]
+        assert (e.path / "eval.csv").read_text() == (root / e.path.relative_to(results) / "eval.csv").read_text()
+        assert (e.path / "train.csv").read_text().startswith("env_step,return")
+    assert next(e for e in entries if e.key.variant == "wide").meta["overrides"][0] == "agent.hidden_dim=48"
+
+    # a third start finds everything in the ledger and trains nothing
+    again = subprocess.run(campaign(*args), cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert "2 of 2 jobs in the ledger" in again.stdout and "[start]" not in again.stdout
+
+    # the report reads the ledger like run directories
+    summary = summarise(scan(results), [240], reps=50)
+    assert summary["cartpole_swingup/rad/default"]["columns"]["240"]["n"] == 1
+    assert summary["cartpole_swingup/rad+wide/default"]["columns"]["240"]["vs_rad"] is None  # no common seed

@@ -1,0 +1,92 @@
+"""The report over ledger entries: one run per seed, IQM, the paired column, generated docs blocks."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import pytest
+
+from s2r_lightning import ledger
+from s2r_lightning.report import iqm_ci, one_per_seed, paired, scan, summarise, write_block
+
+
+def entry(root: Path, agent: str, seed: int, curve: list[float], precision: str = "32-true", date: str = "2026-12-01",
+          variant: str = "", source: str = "run") -> Path:
+    key = ledger.Key("cartpole_swingup", agent, seed, "default", variant)
+    d = key.folder(root, precision)
+    d.mkdir(parents=True)
+    with (d / "eval.csv").open("w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["env_step", "updates", "episodes", "return_mean", "return_std"])
+        for i, v in enumerate(curve):
+            w.writerow([i * 50000, "", "", v, ""])
+    meta = {"source": source, "task": key.task, "agent": agent, "variant": variant, "setting": "default", "seed": seed,
+            "precision": precision, "action_repeat": 8, "env_steps": (len(curve) - 1) * 50000, "date": date,
+            "machine": {"cpu": {"model": "TestCPU", "flags": []}}, "wall_s": 600.0, "env_steps_per_s": 166.7}
+    (d / "run.json").write_text(json.dumps(meta))
+    return d
+
+
+def test_paired_difference_and_one_run_per_seed(tmp_path: Path) -> None:
+    for seed, (r, s) in enumerate([(300, 500), (400, 450), (500, 400)], start=1):
+        entry(tmp_path, "rad", seed, [0, r / 2, r])
+        entry(tmp_path, "s2r", seed, [0, s / 2, s])
+    entry(tmp_path, "rad", 1, [0, 50, 999], precision="bf16-mixed")  # the odd precision out for seed 1
+    entry(tmp_path, "s2r", 4, [0, 1, 2])  # no RAD partner: not in the paired column
+    runs = scan(tmp_path)
+    assert len(runs) == 8
+    summary = summarise(runs, [100000], reps=200)
+    rad = summary["cartpole_swingup/rad/default"]["columns"]["100000"]
+    assert rad["values"] == {1: 300.0, 2: 400.0, 3: 500.0}  # the 32-true run of seed 1 (its group's precision)
+    assert rad["mean"] == pytest.approx(400.0) and rad["se"] == pytest.approx(57.735, abs=1e-3)
+    vs = summary["cartpole_swingup/s2r/default"]["columns"]["100000"]["vs_rad"]
+    assert vs["seeds"] == [1, 2, 3] and vs["ahead"] == 2
+    assert vs["mean"] == pytest.approx((200 + 50 - 100) / 3)
+    assert summary["cartpole_swingup/rad/default"]["columns"]["100000"]["vs_rad"] is None
+
+
+def test_one_per_seed_prefers_the_groups_precision_then_the_newest() -> None:
+    from s2r_lightning.report import RunRecord
+
+    def rec(seed: int, precision: str, date: str) -> RunRecord:
+        return RunRecord(Path(f"{seed}{precision}{date}"), "t", "a", "default", seed, 1, {}, precision=precision, date=date)
+
+    chosen = one_per_seed([rec(1, "b", "1"), rec(1, "f", "2"), rec(2, "f", "1"), rec(3, "f", "1"), rec(3, "f", "5")])
+    assert [(r.seed, r.precision, r.date) for r in chosen] == [(1, "f", "2"), (2, "f", "1"), (3, "f", "5")]
+
+
+def test_iqm_ci_and_paired_by_hand() -> None:
+    point, lo, hi = iqm_ci([10.0, 20.0, 30.0, 40.0], reps=500)
+    assert point == pytest.approx(25.0)  # the mean of the middle half
+    assert 10.0 <= lo <= point <= hi <= 40.0
+    assert iqm_ci([7.0]) == (7.0, 7.0, 7.0)
+    assert paired({1: 5.0}, {2: 3.0}) is None
+    assert paired({1: 5.0, 2: 1.0}, {1: 3.0, 2: 2.0})["ahead"] == 1
+
+
+def test_write_block_replaces_only_its_block(tmp_path: Path) -> None:
+    doc = tmp_path / "d.md"
+    doc.write_text("before\n<!-- results:begin -->\nold\n<!-- results:end -->\nafter\n")
+    write_block(doc, "results", ["new", "lines"])
+    assert doc.read_text() == "before\n<!-- results:begin -->\nnew\nlines\n<!-- results:end -->\nafter\n"
+    with pytest.raises(SystemExit, match="no '<!-- other:begin -->'"):
+        write_block(doc, "other", ["x"])
+
+
+def test_docs_block_from_the_ledger(tmp_path: Path) -> None:
+    from s2r_lightning.report import report
+
+    root = tmp_path / "results"
+    entry(root, "rad", 1, [0, 100, 300])
+    entry(root, "s2r", 1, [0, 200, 500], source="transcribed")
+    docs, readme = tmp_path / "b.md", tmp_path / "R.md"
+    docs.write_text("# B\n<!-- results:begin -->\n<!-- results:end -->\n")
+    readme.write_text("# R\n<!-- results-summary:begin -->\n<!-- results-summary:end -->\n")
+    report(root, tmp_path / "out", [100000], reps=50, docs=docs, summary_into=readme)
+    text = docs.read_text()
+    assert "| cartpole_swingup | s2r | default | 500 ± - (1) |" in text  # one seed: no s.e.
+    assert "+200" in text and "TestCPU" in text and "transcribed" in text
+    assert "out/curves_cartpole_swingup.png" in text
+    assert "| cartpole_swingup | s2r | default | 500 ± - (1) | +200 ± - (1 of 1) |" in readme.read_text()

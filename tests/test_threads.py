@@ -1,0 +1,56 @@
+"""trainer.threads: the value reaches torch; auto divides the process's cores by the jobs sharing them."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+import torch
+from cfg import TINY, compose_cfg
+
+from s2r_lightning import threads
+from s2r_lightning.config import ConfigError, validate
+from s2r_lightning.train import train
+
+
+@pytest.fixture
+def keep_threads():
+    n = torch.get_num_threads()
+    yield
+    torch.set_num_threads(n)
+
+
+def test_auto_is_affinity_cores_over_jobs_sharing(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(threads, "affinity_cores", lambda: 8)
+    monkeypatch.delenv(threads.SHARING_ENV, raising=False)
+    assert threads.resolve("auto") == 8
+    monkeypatch.setenv(threads.SHARING_ENV, "3")
+    assert threads.resolve("auto") == 2
+    assert threads.resolve("auto", local_ranks=2) == 1
+    monkeypatch.setenv(threads.SHARING_ENV, "16")
+    assert threads.resolve("auto") == 1  # never 0
+    assert threads.resolve(5) == 5  # an explicit count is taken as it is
+    monkeypatch.setenv(threads.SHARING_ENV, "two")
+    with pytest.raises(ValueError, match=threads.SHARING_ENV):
+        threads.resolve("auto")
+
+
+@pytest.mark.parametrize("value", [0, -1, "many", 1.5])
+def test_bad_values_name_the_field(value: object) -> None:
+    cfg = compose_cfg([*TINY, "agent=state_sac"])
+    cfg.trainer.threads = value
+    with pytest.raises(ConfigError, match="trainer.threads"):
+        validate(cfg)
+
+
+@pytest.mark.parametrize(("value", "sharing", "want"), [(1, None, 1), ("auto", "2", None)])
+def test_the_value_reaches_torch(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, keep_threads: None,
+                                 value: object, sharing: str | None, want: int | None) -> None:
+    if sharing is not None:
+        monkeypatch.setenv(threads.SHARING_ENV, sharing)
+    torch.set_num_threads(3)  # anything else than what the run should set
+    cfg = compose_cfg([*TINY, "agent=state_sac", f"run_dir={tmp_path / 'run'}", "steps=80", "eval.episodes=1",
+                       f"trainer.threads={value}"])
+    train(cfg)
+    expected = want if want is not None else max(1, threads.affinity_cores() // 2)
+    assert torch.get_num_threads() == expected
