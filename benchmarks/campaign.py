@@ -17,6 +17,12 @@ Jobs at a time: `--jobs` (default: the plan's `jobs_at_a_time`). Each job runs w
 `trainer.threads=auto` and S2R_JOBS_SHARING_CPUS=<jobs>, i.e. cores // jobs torch threads.
 `benchmarks/concurrency.py` measures which setting gives the most env steps per second.
 
+Code: the jobs run the committed code of HEAD at the campaign's start, not the working tree: a
+snapshot of `src/s2r_lightning`, `callbacks` and `conf` at that commit (under the root, put first
+on the jobs' PYTHONPATH), so edits made while it runs never reach a job and every ledger entry
+names the commit(s) that produced it (`git_commits`, one per resumed segment). `--working-tree`
+runs the installed working tree instead (recorded as `<commit>+dirty` when it differs from HEAD).
+
 Precision `auto` in the plan means the machine's: bf16-mixed where bf16 is native (AMX /
 AVX512-BF16 CPUs, Ampere+ GPUs), else 32-true; a job that was started in one precision is
 resumed in it. A ledger entry of any precision satisfies a job (the precision is recorded and
@@ -175,6 +181,34 @@ def choose_run_dir(root: Path, job: Job) -> tuple[Path, str]:
     return job.key.folder(root, p), p
 
 
+def snapshot(root: Path) -> tuple[Path, str]:
+    """(folder to put first on PYTHONPATH, commit): the package as committed at HEAD."""
+    head = ledger.git_commit(REPO)
+    if head is None:
+        raise PlanError(f"{REPO} is not a git checkout with a commit: the campaign runs committed code only")
+    dirty = subprocess.run(["git", "-C", str(REPO), "status", "--porcelain", "--", "src", "callbacks", "conf"],
+                           capture_output=True, text=True, check=False).stdout.strip()
+    if dirty:
+        print(f"[campaign] note: uncommitted changes under src/ callbacks/ conf/ are not in the jobs' code ({head[:8]})",
+              flush=True)
+    dest = root / "code" / head
+    if not (dest / "s2r_lightning" / "__init__.py").is_file():
+        tmp = dest.with_name(dest.name + ".tmp")
+        shutil.rmtree(tmp, ignore_errors=True)
+        tmp.mkdir(parents=True)
+        archive = subprocess.run(["git", "-C", str(REPO), "archive", "--format=tar", head, "src/s2r_lightning",
+                                  "callbacks", "conf"], capture_output=True, check=True).stdout
+        subprocess.run(["tar", "-x", "-C", str(tmp)], input=archive, check=True)
+        pkg = tmp / "s2r_lightning"
+        (tmp / "src" / "s2r_lightning").rename(pkg)  # the installed layout (pyproject's package-dir)
+        (tmp / "callbacks").rename(pkg / "callbacks")
+        (tmp / "conf").rename(pkg / "conf")
+        (tmp / "src").rmdir()
+        shutil.rmtree(dest, ignore_errors=True)
+        tmp.rename(dest)
+    return dest, head
+
+
 def _die_with_parent() -> None:
     """In the child: SIGTERM when the campaign dies (even by kill -9), so the run checkpoints."""
     try:
@@ -197,6 +231,8 @@ class Campaign:
         self.slots = max(1, jobs_at_a_time)
         self.commit = commit
         self.stopping = False
+        self.code: Path | None = None
+        self.head = ""
 
     def _write_state(self) -> None:
         running = {j.name: j.proc.pid for j in self.jobs if j.proc is not None and j.proc.poll() is None}
@@ -219,7 +255,11 @@ class Campaign:
         cmd = command(job, run_dir, precision)
         job.info["command"] = cmd
         env = dict(os.environ, S2R_JOBS_SHARING_CPUS=str(self.slots))
+        if self.code is not None:  # the snapshot first: it shadows the installed working tree
+            env["PYTHONPATH"] = os.pathsep.join([str(self.code), *filter(None, [os.environ.get("PYTHONPATH")])])
         how = "resume" if (run_dir / "checkpoints").is_dir() else "start"
+        with (run_dir.parent / f"{run_dir.name}.commits").open("a") as f:  # one line per segment
+            f.write(self.head + "\n")
         print(f"[{how}] {job.name} ({precision}) at env step {reached(run_dir)} -> {run_dir}", flush=True)
         log = (run_dir.parent / f"{run_dir.name}.log").open("ab")
         job.proc = subprocess.Popen(cmd, cwd=REPO, env=env, stdout=log, stderr=subprocess.STDOUT,
@@ -234,8 +274,10 @@ class Campaign:
         job.reached = reached(job.run_dir)
         minutes = (time.time() - job.started) / 60
         if rc == 0 and job.reached >= final_step(job, job.run_dir):
+            commits = (job.run_dir.parent / f"{job.run_dir.name}.commits").read_text().split()
             dest = ledger.record(job.run_dir, self.results, job.key, command=job.info["command"][1:],
-                                 overrides=job.overrides, repo=REPO, precision=job.info["precision"])
+                                 overrides=job.overrides, repo=REPO, precision=job.info["precision"],
+                                 extra={"git_commit": commits[-1], "git_commits": list(dict.fromkeys(commits))})
             job.state = "finished"
             final = ledger.entries(dest)[0].meta["final_return"]
             print(f"[done] {job.name}: {final:.1f} at {job.reached} env steps ({minutes:.1f} min) -> {dest}", flush=True)
@@ -264,8 +306,14 @@ class Campaign:
                 return
         print(f"[campaign] committed {rel}", flush=True)
 
-    def run(self) -> None:
+    def run(self, working_tree: bool = False) -> None:
         self.root.mkdir(parents=True, exist_ok=True)
+        if working_tree:
+            dirty = subprocess.run(["git", "-C", str(REPO), "status", "--porcelain", "--", "src", "callbacks", "conf"],
+                                   capture_output=True, text=True, check=False).stdout.strip()
+            self.head = (ledger.git_commit(REPO) or "unknown") + ("+dirty" if dirty else "")
+        else:
+            self.code, self.head = snapshot(self.root)
         signal.signal(signal.SIGTERM, self._stop)
         signal.signal(signal.SIGINT, self._stop)
         for j in self.jobs:
@@ -335,6 +383,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--jobs", type=int, default=None, help="jobs at a time (default: the plan's jobs_at_a_time)")
     p.add_argument("--commit", action="store_true", help="git-commit each finished run's ledger folder")
     p.add_argument("--quick", action="store_true", help="pipeline check: two tiny jobs into runs/campaign_quick")
+    p.add_argument("--working-tree", action="store_true", help="run the working tree's code, not a snapshot of HEAD")
     a = p.parse_args(argv)
     try:
         if a.jobs is not None and a.jobs < 1:
@@ -356,7 +405,7 @@ def main(argv: list[str] | None = None) -> int:
             print(json.dumps(out))
             return 0
         if a.action == "run":
-            Campaign(jobs, root, results, a.jobs or slots, a.commit).run()
+            Campaign(jobs, root, results, a.jobs or slots, a.commit).run(working_tree=a.working_tree)
     except PlanError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2

@@ -108,6 +108,13 @@ def test_kill_9_resumes_and_the_ledger_gets_every_job(tmp_path: Path) -> None:
         assert (e.path / "eval.csv").read_text() == (root / e.path.relative_to(results) / "eval.csv").read_text()
         assert (e.path / "train.csv").read_text().startswith("env_step,return")
     assert next(e for e in entries if e.key.variant == "wide").meta["overrides"][0] == "agent.hidden_dim=48"
+    # the jobs ran a snapshot of HEAD, recorded once per segment (start, then resume)
+    head = ledger.git_commit(REPO)
+    assert (root / "code" / head / "s2r_lightning" / "conf" / "train.yaml").is_file()
+    assert (root / "code" / head / "s2r_lightning" / "callbacks" / "__init__.py").is_file()
+    first_entry = next(e for e in entries if e.key.seed == 1)
+    assert first_entry.meta["git_commits"] == [head] and first_entry.meta["git_commit"] == head
+    assert (first.parent / "seed_1.commits").read_text().split() == [head, head]
 
     # a third start finds everything in the ledger and trains nothing
     again = subprocess.run(campaign(*args), cwd=REPO, capture_output=True, text=True, timeout=120)
