@@ -162,6 +162,13 @@ def reached(run_dir: Path) -> int:
     return int(float(rows[-1]["env_step"])) if rows else 0
 
 
+def progress(run_dir: Path) -> int:
+    """The newest env step the run logged (a resume continues from its last checkpoint, at or
+    below it)."""
+    steps = ledger.max_env_step(run_dir / "metrics.csv")
+    return int(steps) if steps else reached(run_dir)
+
+
 def final_step(job: Job, run_dir: Path) -> int:
     from omegaconf import OmegaConf
 
@@ -175,7 +182,7 @@ def choose_run_dir(root: Path, job: Job) -> tuple[Path, str]:
         return job.key.folder(root, job.precision), job.precision
     started = [d for d in run_dirs(root, job) if (d / "checkpoints").is_dir()]
     if started:
-        best = max(started, key=reached)
+        best = max(started, key=progress)
         return best, best.parent.name
     p = machine_precision()
     return job.key.folder(root, p), p
@@ -260,7 +267,7 @@ class Campaign:
         how = "resume" if (run_dir / "checkpoints").is_dir() else "start"
         with (run_dir.parent / f"{run_dir.name}.commits").open("a") as f:  # one line per segment
             f.write(self.head + "\n")
-        print(f"[{how}] {job.name} ({precision}) at env step {reached(run_dir)} -> {run_dir}", flush=True)
+        print(f"[{how}] {job.name} ({precision}) at env step {progress(run_dir)} -> {run_dir}", flush=True)
         log = (run_dir.parent / f"{run_dir.name}.log").open("ab")
         job.proc = subprocess.Popen(cmd, cwd=REPO, env=env, stdout=log, stderr=subprocess.STDOUT,
                                     start_new_session=True, preexec_fn=_die_with_parent)
@@ -285,7 +292,8 @@ class Campaign:
                 self._commit(job, dest, final)
         elif self.stopping:
             job.state = "stopped"
-            print(f"[stopped] {job.name} at env step {job.reached} (exit {rc}); resumes from its last checkpoint", flush=True)
+            print(f"[stopped] {job.name} at env step {progress(job.run_dir)} (exit {rc}); resumes from its last checkpoint",
+                  flush=True)
         else:
             job.state = "failed"
             log = job.run_dir.parent / f"{job.run_dir.name}.log"
@@ -351,9 +359,9 @@ def status(jobs: list[Job], root: Path, results: Path) -> list[dict[str, Any]]:
                    "source": entry.meta.get("source"), "final": entry.meta.get("final_return")}
         else:
             dirs = run_dirs(root, j)
-            best = max(dirs, key=reached) if dirs else None
-            row = {"job": j.name, "state": "partial" if best and reached(best) else "pending",
-                   "reached": reached(best) if best else 0, "precision": best.parent.name if best else None}
+            best = max(dirs, key=progress) if dirs else None
+            row = {"job": j.name, "state": "partial" if best and progress(best) else "pending",
+                   "reached": progress(best) if best else 0, "precision": best.parent.name if best else None}
         out.append(row)
     return out
 

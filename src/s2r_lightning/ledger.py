@@ -106,6 +106,17 @@ def _train_returns(metrics: Path) -> list[tuple[float, float]]:
     return out
 
 
+def max_env_step(metrics: Path) -> float:
+    """The newest env step a metrics.csv logged (0 when it has none)."""
+    steps = 0.0
+    if metrics.is_file():
+        with metrics.open(newline="") as f:
+            for row in csv.DictReader(f):
+                if row.get("env_step"):
+                    steps = max(steps, float(row["env_step"]))
+    return steps
+
+
 def _rate_and_wall(run_dir: Path) -> tuple[float | None, float | None]:
     """(wall seconds of training summed over resumed segments, env steps per wall second)."""
     wall, steps = None, 0.0
