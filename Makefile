@@ -19,7 +19,7 @@ ARGS ?=
 TRAIN_ARGS := task=$(TASK) agent=$(AGENT) setting=$(SETTING) seed=$(SEED) preset=$(PRESET) \
 	$(if $(STEPS),steps=$(STEPS)) $(if $(RUN_DIR),run_dir=$(RUN_DIR)) $(if $(RESUME),resume=$(RESUME)) $(ARGS)
 
-.PHONY: results campaign help install train eval report sweep test test-all lint bench-env bench-replay bench-update bench-state bench-pixel clean-venv
+.PHONY: results campaign help install train eval report sweep test test-all lint bench-env bench-replay bench-update bench-state clean-venv
 
 help: ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-14s %s\n", $$1, $$2}'
@@ -86,8 +86,6 @@ bench-update: $(STAMP) ## ms per update per agent vs bare encoder fwd+bwd
 bench-state: $(STAMP) ## State SAC, cartpole_swingup + cup_catch, 100k env steps, 3 seeds, learning curve
 	$(PY) benchmarks/state_sac.py $(ARGS)
 
-bench-pixel: $(STAMP) ## ad-hoc RAD + S2R pixel runs with curves, outside the ledger (hours on 2 CPU cores; make campaign fills the ledger)
-	$(PY) benchmarks/pixel_learning.py $(ARGS)
 
 clean-venv: ## remove .venv
 	rm -rf $(VENV)
