@@ -422,8 +422,10 @@ def report(root: Path, out: Path, columns: list[int], reps: int = 2000, docs: Pa
         raise SystemExit(f"error: RUNS={root}: no run directories (config.yaml + metrics.csv) under it")
     out.mkdir(parents=True, exist_ok=True)
     summary = summarise(runs, columns, reps=reps)
-    pngs = write_curves(runs, out, columns)
-    agg = aggregate(runs, columns, out, reps=reps)
+    # curves and aggregates count each seed once, as the table does
+    counted = [r for g in sorted({r.group for r in runs}) for r in one_per_seed([x for x in runs if x.group == g])]
+    pngs = write_curves(counted, out, columns)
+    agg = aggregate(counted, columns, out, reps=reps)
     lines = [f"# Report: {len(runs)} runs under {root}", "",
              "Deterministic evaluation return (10 episodes unless the runs said otherwise); ours: mean ± s.e. over "
              "seeds (n seeds); published: the S2R paper's Table 1, mean ± std over 10 seeds.", "",
