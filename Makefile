@@ -19,7 +19,7 @@ ARGS ?=
 TRAIN_ARGS := task=$(TASK) agent=$(AGENT) setting=$(SETTING) seed=$(SEED) preset=$(PRESET) \
 	$(if $(STEPS),steps=$(STEPS)) $(if $(RUN_DIR),run_dir=$(RUN_DIR)) $(if $(RESUME),resume=$(RESUME)) $(ARGS)
 
-.PHONY: results campaign help install train eval report sweep test test-all lint bench-env bench-replay bench-update bench-state clean-venv
+.PHONY: results campaign export help install train eval report sweep test test-fast test-all lint bench-env bench-replay bench-update bench-state clean-venv
 
 help: ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-14s %s\n", $$1, $$2}'
@@ -44,9 +44,14 @@ SEEDS ?= 1-3
 LAUNCHER ?= basic
 # SEEDS=1-5 -> range(1,6); SEEDS=1,4,7 as is
 SEED_SWEEP = $(shell echo "$(SEEDS)" | awk -F- '{ if (NF == 2) print "range(" $$1 "," $$2 + 1 ")"; else print $$0 }')
-sweep: $(STAMP) ## one run per task x agent x seed: make sweep TASKS=cup_catch,walker_walk AGENTS=s2r,rad SEEDS=1-5 [LAUNCHER=local|slurm] [STEPS=]
-	$(PY) -m s2r_lightning.train -m task=$(TASKS) agent=$(AGENTS) "seed=$(SEED_SWEEP)" setting=$(SETTING) resume=auto \
-		$(if $(filter-out basic,$(LAUNCHER)),hydra/launcher=$(LAUNCHER)) $(if $(STEPS),steps=$(STEPS)) $(ARGS)
+# LAUNCHER=local runs every job at once on this machine: each sees GPUS GPUs (default: this
+# machine's, from nvidia-smi; 0 without one) and uses the launcher's cpus_per_task threads.
+GPUS ?= $(shell nvidia-smi -L 2>/dev/null | grep -c '^GPU ')
+LOCAL_ENV = $(if $(filter local,$(LAUNCHER)),S2R_LOCAL_GPUS=$(GPUS))
+LOCAL_ARGS = $(if $(filter local,$(LAUNCHER)),'trainer.threads=$${hydra:launcher.cpus_per_task}')
+sweep: $(STAMP) ## one run per task x agent x seed: make sweep TASKS=cup_catch,walker_walk AGENTS=s2r,rad SEEDS=1-5 [LAUNCHER=local|slurm] [GPUS=] [STEPS=]
+	$(LOCAL_ENV) $(PY) -m s2r_lightning.train -m task=$(TASKS) agent=$(AGENTS) "seed=$(SEED_SWEEP)" setting=$(SETTING) resume=auto \
+		$(if $(filter-out basic,$(LAUNCHER)),hydra/launcher=$(LAUNCHER)) $(LOCAL_ARGS) $(if $(STEPS),steps=$(STEPS)) $(ARGS)
 
 RUNS ?= runs
 OUT ?=
@@ -57,6 +62,10 @@ results: $(STAMP) ## the learning tables and curves in docs/benchmarks.md and RE
 	$(PY) -m s2r_lightning.report benchmarks/results --columns 20000 100000 --out docs/results --docs docs/benchmarks.md --summary README.md > /dev/null
 	@echo "wrote docs/results/ and the results blocks of docs/benchmarks.md and README.md"
 
+export: $(STAMP) ## a trained agent for acting (networks + config, no replay): make export CKPT=run_dir/checkpoints/last.ckpt OUT=policy.pt
+	@test -n "$(CKPT)" -a -n "$(OUT)" || { echo "error: CKPT and OUT are required: make export CKPT=<run_dir>/checkpoints/last.ckpt OUT=policy.pt"; exit 2; }
+	$(PY) -m s2r_lightning.export "$(CKPT)" --out "$(OUT)" $(ARGS)
+
 campaign: $(STAMP) ## the benchmark campaign: train benchmarks/campaign_plan.yaml's jobs into the ledger (resumable) [ARGS=--jobs 2 --commit]
 	$(PY) benchmarks/campaign.py run $(ARGS)
 
@@ -65,8 +74,11 @@ eval: $(STAMP) ## evaluate a checkpoint: make eval CKPT=run_dir/checkpoints/last
 	@test -n "$(CKPT)" || { echo "error: CKPT is required: make eval CKPT=<run_dir>/checkpoints/last.ckpt"; exit 2; }
 	$(PY) -m s2r_lightning.evaluate "$(CKPT)" --episodes $(EPISODES) $(if $(filter command line,$(origin SETTING)),--setting $(SETTING)) $(if $(filter 1 true yes,$(VIDEO)),--video) $(ARGS)
 
-test: $(STAMP) ## fast tests (what CI runs)
+test: $(STAMP) ## the test suite without the slow tier (what CI runs)
 	$(PY) -m pytest -m "not slow" -q
+
+test-fast: $(STAMP) ## unit tests only, no training runs (day-to-day; minutes)
+	$(PY) -m pytest -m "not slow and not integration" -q
 
 test-all: $(STAMP) ## fast + slow tests (full smoke runs, resume, DDP)
 	$(PY) -m pytest -q

@@ -130,16 +130,7 @@ class Agent:
     obs_shape: tuple[int, ...]
     batch: ReplayBatch
     module: SACModule  # driven directly and by Lightning (see lightning_updates)
-    ema: TargetEMA  # for direct calls; every Trainer gets its own (make_ema)
-
-
-def make_ema(cfg: DictConfig) -> TargetEMA:
-    a = cfg.agent
-    return TargetEMA(
-        critic_tau=float(a.critic_tau),
-        encoder_tau=float(a.encoder_tau),
-        every=int(a.target_update_freq),
-    )
+    ema: TargetEMA  # for direct calls; every Trainer gets a copy (lightning_updates)
 
 
 def make_batch(obs_shape: tuple[int, ...], frame_stack: int, seed: int) -> ReplayBatch:
@@ -173,18 +164,9 @@ def build_agent(name: str, cfg: DictConfig, seed: int, precision: str = "32-true
         size = build.render_size(cfg)
         obs_shape = (3 * frame_stack, size, size)
     torch.manual_seed(seed)
-    aux = build.aux_loss(cfg, feature_dim=int(cfg.agent.feature_dim), action_dim=ACTION_DIM, obs_shape=obs_shape)
-    module = SACModule(
-        obs_shape=obs_shape,
-        action_dim=ACTION_DIM,
-        hp=build.hyper(cfg),
-        aux=aux,
-        counters=Counters(),
-        log_every=int(cfg.logger.log_every),
-        precision=precision,
-    )
+    module = build.module(cfg, obs_shape=obs_shape, action_dim=ACTION_DIM, counters=Counters(), precision=precision)
     batch = make_batch(obs_shape, frame_stack, seed)
-    return Agent(name, cfg, obs_shape, batch, module, make_ema(cfg))
+    return Agent(name, cfg, obs_shape, batch, module, build.target_ema(cfg))
 
 
 def compose_agents(names: list[str]) -> dict[str, DictConfig]:

@@ -21,6 +21,7 @@ import lightning as L
 import torch
 from lightning.pytorch.plugins.io import TorchCheckpointIO
 
+from s2r_lightning import ddp
 from s2r_lightning.counters import crossed
 from s2r_lightning.data.datamodule import rank_sidecar
 from s2r_lightning.errors import ResourceError, free_bytes, gib
@@ -127,7 +128,7 @@ class EnvStepCheckpoint(L.Callback):
         self._last_saved_step = step
         final = self.directory / f"step_{step:09d}.ckpt"
         if trainer.world_size > 1:
-            pl_module.assert_ranks_in_sync()
+            ddp.assert_ranks_in_sync(pl_module, env_step=step)
         if trainer.global_rank > 0:
             side = rank_sidecar(final, trainer.global_rank)
             save_atomic(trainer.datamodule.state_dict(), side, last_good=rank_sidecar(self.last_path, trainer.global_rank))

@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
+import statistics
 import sys
 import time
-from collections import deque
 from typing import Any
 
 import lightning as L
+from s2r_lightning.callbacks.eta import EtaEstimator, evaluations_left, hms
 
 
 class TrainEpisodeLogger(L.Callback):
@@ -37,36 +38,13 @@ class TrainEpisodeLogger(L.Callback):
         collector.finished.clear()
 
 
-class RateWindow:
-    """Env steps per second over the last `window_s` seconds (the ETA's rate: a run's speed
-    changes after the random-action phase and with every evaluation, so a whole-run mean lies)."""
-
-    def __init__(self, window_s: float = 120.0) -> None:
-        self.window_s = window_s
-        self._points: deque[tuple[float, int]] = deque()
-
-    def add(self, t: float, steps: int) -> None:
-        self._points.append((t, steps))
-        while len(self._points) > 2 and t - self._points[1][0] >= self.window_s:
-            self._points.popleft()
-
-    def rate(self) -> float | None:
-        if len(self._points) < 2:
-            return None
-        (t0, s0), (t1, s1) = self._points[0], self._points[-1]
-        return (s1 - s0) / (t1 - t0) if t1 > t0 else None
-
-
-def hms(seconds: float) -> str:
-    s = int(max(seconds, 0))
-    return f"{s // 3600}:{s % 3600 // 60:02d}:{s % 60:02d}"
-
-
 class EnvStepProgress(L.Callback):
     """Progress in env steps of the budget: a TQDM bar on a terminal (Lightning's TQDMProgressBar,
     driven by env steps instead of batches), plain lines otherwise (CI, batch logs). Both show the
-    windowed rate, elapsed time and ETA, updates, episodes and the last training return. Every
-    evaluation is one line (`eval at env step N: mean +- std`); the run ends with a summary line.
+    rate of the phase the run is in, elapsed time and ETA (callbacks/eta.py: "measuring" until
+    the update phase has a rate; evaluations still due are added at their measured duration),
+    updates, episodes and the last training return. Every evaluation is one line
+    (`eval at env step N: mean +- std`); the run ends with a summary line.
     """
 
     def __init__(self, budget_env_steps: int, *, every_s: float = 2.0, run_dir: str | None = None,
@@ -75,17 +53,25 @@ class EnvStepProgress(L.Callback):
         self.every_s = every_s
         self.run_dir = run_dir
         self.tty = sys.stdout.isatty() if tty is None else tty
-        self._window = RateWindow(window_s)
+        self.window_s = window_s
+        self._eta = EtaEstimator(budget_env_steps, window_s=window_s)
         self._t0 = 0.0
         self._last_print = 0.0
         self._last_return: float | None = None
         self._bar: Any = None
         self._evals_seen = 0
+        self._eval_every: int | None = None
+        self._eval_s: list[float] = []  # measured seconds of each evaluation during training
+        self._prev_batch_end: float | None = None
 
     def on_train_start(self, trainer: L.Trainer, pl_module: Any) -> None:
         self._t0 = time.perf_counter()
         self._steps0 = pl_module.counters.total_env_steps
-        self._window.add(self._t0, self._steps0)
+        self._eta = EtaEstimator(self.budget, init_env_steps=self._init_env_steps(trainer, pl_module),
+                                 window_s=self.window_s)
+        self._eta.start(self._t0, self._steps0, pl_module.counters.updates)
+        evaluation = self._evaluation(trainer)
+        self._eval_every = None if evaluation is None else evaluation.every
         if self.tty and trainer.is_global_zero:
             from lightning.pytorch.callbacks.progress.tqdm_progress import Tqdm
 
@@ -102,17 +88,22 @@ class EnvStepProgress(L.Callback):
             self._last_return = finished[-1].episode_return
         if not trainer.is_global_zero:
             return
+        new_evals = len(self._evaluation_history(trainer)) - self._evals_seen
+        if new_evals > 0 and self._prev_batch_end is not None:
+            # they ran after this callback in the previous batch end: the gap is (mostly) theirs
+            self._eval_s.append((now - self._prev_batch_end) / new_evals)
+        self._prev_batch_end = now
         self._report_evals(trainer, pl_module)
         if now - self._last_print >= self.every_s:
             self._last_print = now
-            self._window.add(now, pl_module.counters.total_env_steps)
+            self._eta.add(now, pl_module.counters.total_env_steps, pl_module.counters.updates)
             self._show(pl_module, now)
 
     def on_train_end(self, trainer: L.Trainer, pl_module: Any) -> None:
         if not trainer.is_global_zero:
             return
         now = time.perf_counter()
-        self._window.add(now, pl_module.counters.total_env_steps)
+        self._eta.add(now, pl_module.counters.total_env_steps, pl_module.counters.updates)
         self._report_evals(trainer, pl_module)
         self._show(pl_module, now)
         if self._bar is not None:
@@ -126,13 +117,31 @@ class EnvStepProgress(L.Callback):
 
     # ------------------------------------------------------------------ helpers
     @staticmethod
-    def _evaluation_history(trainer: L.Trainer) -> list[dict[str, float]]:
+    def _evaluation(trainer: L.Trainer) -> Any:
         from s2r_lightning.callbacks.evaluation import Evaluation
 
         for cb in trainer.callbacks:
             if isinstance(cb, Evaluation):
-                return cb.history
-        return []
+                return cb
+        return None
+
+    @classmethod
+    def _evaluation_history(cls, trainer: L.Trainer) -> list[dict[str, float]]:
+        evaluation = cls._evaluation(trainer)
+        return [] if evaluation is None else evaluation.history
+
+    @staticmethod
+    def _init_env_steps(trainer: L.Trainer, pl_module: Any) -> int:
+        """Where the random-action phase ends, in env steps over all ranks."""
+        datamodule = trainer.datamodule
+        repeat = int(datamodule.collector.env.action_repeat)
+        return int(datamodule.cfg.init_steps) * repeat * int(pl_module.counters.world_size)
+
+    def _evaluations_s(self, env_step: int) -> float:
+        """Seconds the evaluations still due will take, at their measured median (0: none measured)."""
+        if self._eval_every is None or not self._eval_s:
+            return 0.0
+        return evaluations_left(env_step, self.budget, self._eval_every) * statistics.median(self._eval_s)
 
     def _report_evals(self, trainer: L.Trainer, pl_module: Any) -> None:
         history = self._evaluation_history(trainer)
@@ -148,9 +157,8 @@ class EnvStepProgress(L.Callback):
 
     def status(self, pl_module: Any, now: float) -> str:
         c = pl_module.counters
-        t = c.total_env_steps
-        rate = self._window.rate()
-        eta = hms((self.budget - t) / rate) if rate else "-"
+        rate = self._eta.rate()
+        eta = self._eta.eta(extra_s=self._evaluations_s(c.total_env_steps))
         ret = "-" if self._last_return is None else f"{self._last_return:.1f}"
         rate_s = f"{rate:.1f}" if rate is not None else "-"
         return (f"updates {c.updates} | episodes {c.episodes} | last return {ret} | {rate_s} env steps/s "

@@ -53,4 +53,5 @@ hydra:
     chdir: false
     config:
       override_dirname:      # what s2r_sweep_suffix appends: the overrides not already in the path
-        exclude_keys: [task, agent, setting, seed, run_dir, resume, preset, hydra/launcher, hydra.launcher, logger]
+        # trainer.threads is how fast, not what, a job computes (LAUNCHER=local sets it per job)
+        exclude_keys: [task, agent, setting, seed, run_dir, resume, preset, hydra/launcher, hydra.launcher, logger, trainer.threads]

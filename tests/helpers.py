@@ -53,9 +53,10 @@ def perturb(module: torch.nn.Module, seed: int) -> None:
             p.add_(0.3 * torch.randn(p.shape, generator=g) * (p.abs().mean() + 0.05))
 
 
-def interrupt_after_first_checkpoint(cmd: list[str], run_dir: Path, cwd: Path, sig: int) -> tuple[int, str, str]:
-    """Start a training CLI run, send `sig` once its first periodic checkpoint (env step 80) is
-    written and named last.ckpt; (exit code, stdout, stderr)."""
+def interrupt_after_first_checkpoint(cmd: list[str], run_dir: Path, cwd: Path, sig: int,
+                                     delay_s: float = 0.0) -> tuple[int, str, str]:
+    """Start a training CLI run, send `sig` `delay_s` seconds after its first periodic checkpoint
+    (env step 80) is written and named last.ckpt; (exit code, stdout, stderr)."""
     proc = subprocess.Popen(cmd, cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     target = run_dir / "checkpoints" / "step_000000080.ckpt"
     last = target.with_name("last.ckpt")  # the step file is named last.ckpt just after it is written
@@ -63,6 +64,7 @@ def interrupt_after_first_checkpoint(cmd: list[str], run_dir: Path, cwd: Path, s
     while not last.exists() and proc.poll() is None and time.time() < deadline:
         time.sleep(0.02)
     assert target.exists(), "no periodic checkpoint was written"
+    time.sleep(delay_s)
     proc.send_signal(sig)
     out, err = proc.communicate(timeout=120)
     return proc.returncode, out.decode(), err.decode()

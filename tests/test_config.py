@@ -9,9 +9,12 @@ from pathlib import Path
 
 import pytest
 from cfg import compose_cfg
+from hydra import compose, initialize_config_dir
 
 from s2r_lightning import build
-from s2r_lightning.config import ConfigError, group_options, validate
+from s2r_lightning.config import CONF_DIR, ConfigError, group_options, validate
+from s2r_lightning.hyper import SACHyper
+from s2r_lightning.losses import registry
 from s2r_lightning.module import SACModule
 
 ENV = {**os.environ, "HYDRA_FULL_ERROR": "0"}
@@ -41,13 +44,26 @@ def test_every_group_option_composes_and_validates(group: str) -> None:
 def test_every_agent_instantiates(agent: str) -> None:
     cfg = compose_cfg([f"agent={agent}", "agent.hidden_dim=16"])
     obs_shape = (5,) if cfg.agent.obs == "state" else (9, build.render_size(cfg), build.render_size(cfg))
-    aux = build.aux_loss(cfg, feature_dim=cfg.agent.feature_dim, action_dim=2, obs_shape=obs_shape)
-    module = SACModule(obs_shape=obs_shape, action_dim=2, hp=build.hyper(cfg), aux=aux)
-    assert (module.aux is None) == (cfg.agent.aux.name == "none")
+    module = build.module(cfg, obs_shape=obs_shape, action_dim=2)
+    assert isinstance(module, SACModule) and module.hp == build.hyper(cfg)
+    aux = module.aux
+    assert (aux is None) == (cfg.agent.aux.name == "none")
     if aux is not None:
+        assert type(aux) is registry.entry(cfg.agent.aux.name).loss
         assert aux.n_views == cfg.agent.aux.get("n_views", {"curl": 2}.get(cfg.agent.aux.name, 1))
     # every view a loss needs is drawn: the aux's and DrQ's K / M
     assert module.n_views == max(aux.n_views if aux else 1, cfg.agent.critic_views, cfg.agent.target_views)
+
+
+def test_sachyper_defaults_are_the_yaml_values() -> None:
+    """SACHyper's defaults (for direct construction: tests, notebooks) are conf/agent/_base.yaml's,
+    and its aux optimiser settings those of every aux loss's agent file: the YAML stays the source."""
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base=None):
+        base = compose(config_name="train", overrides=["agent=_base"])  # the file every agent builds on
+    assert build.hyper(base) == SACHyper()
+    for name in registry.names()[1:]:
+        aux = compose_cfg([f"agent={name}"]).agent.aux
+        assert (aux.lr, aux.beta1) == (SACHyper.aux_lr, SACHyper.aux_beta), name
 
 
 def test_task_defaults_follow_the_reference() -> None:

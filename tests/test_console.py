@@ -1,25 +1,13 @@
-"""The console: env-step progress with a windowed rate and ETA, one line per evaluation, a summary."""
+"""The console: env-step progress with a phase rate and ETA, one line per evaluation, a summary."""
 
 from __future__ import annotations
 
+import re
 import subprocess
 import sys
 from pathlib import Path
 
-import pytest
 from cfg import TINY
-from s2r_lightning.callbacks.progress import RateWindow, hms
-
-
-def test_rate_window_forgets_old_points() -> None:
-    w = RateWindow(window_s=10.0)
-    assert w.rate() is None
-    w.add(0.0, 0)
-    w.add(5.0, 50)      # 10 steps/s
-    w.add(20.0, 1050)   # the point at t=0 is now more than a window older than the next one: dropped
-    w.add(25.0, 1400)
-    assert w.rate() == pytest.approx((1400 - 50) / (25.0 - 5.0))  # spans >= 10 s, not the whole run
-    assert hms(3725.2) == "1:02:05" and hms(-3) == "0:00:00"
 
 
 def test_cli_prints_progress_eval_lines_and_a_summary(tmp_path: Path) -> None:
@@ -32,6 +20,9 @@ def test_cli_prints_progress_eval_lines_and_a_summary(tmp_path: Path) -> None:
     assert [ln.split(":")[0] for ln in lines if ln.startswith("eval at")] == [f"eval at env step {s}" for s in (0, 80, 160)]
     progress = [ln for ln in lines if ln.startswith("env steps ")]
     assert progress and all("ETA" in ln and "elapsed" in ln for ln in progress)
+    # the first line comes after the random phase: its rate would not predict the updates
+    assert progress[0].endswith("ETA measuring")
+    assert any(re.search(r"ETA \d+:\d\d:\d\d$", ln) for ln in progress[1:])
     assert lines[-1].startswith("done: 160 env steps | final eval") and str(run_dir) in lines[-1]
     noise = ("GPU available", "TPU available", "Tip:", "litlogger", "OpenGL_accelerate", "MuJoCo library version")
     assert not [ln for ln in (proc.stdout + proc.stderr).splitlines() if any(n in ln for n in noise)]

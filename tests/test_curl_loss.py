@@ -9,14 +9,17 @@ import math
 import numpy as np
 import pytest
 import torch
+from cfg import compose_cfg
 from helpers import perturb as _perturb
 from helpers import random_batch
-from omegaconf import OmegaConf
 from torch import nn
 
+from s2r_lightning.config import ConfigError, validate
+from s2r_lightning.hyper import SACHyper
+from s2r_lightning.losses import registry
 from s2r_lightning.losses.base import AuxBatch
 from s2r_lightning.losses.curl import CURLLoss, curl_logits, info_nce, logit_gap
-from s2r_lightning.module import SACHyper, SACModule
+from s2r_lightning.module import SACModule
 from s2r_lightning.nets.encoder import PixelEncoder, set_encoder_precision
 
 B, F, C, HW, A = 5, 6, 9, 24, 2  # batch, feature, 3x3 frame stack, crop 24, action
@@ -259,14 +262,21 @@ def test_bad_batches_and_feature_sizes_raise() -> None:
 
 
 def test_from_config_and_contract_attributes() -> None:
-    cfg = OmegaConf.create({"name": "curl", "lr": 1e-3, "beta1": 0.9, "encoder_double_step": True})
-    m = CURLLoss.from_config(cfg, feature_dim=F)
-    assert m.encoder_double_step is True and m.W.shape == (F, F)
-    assert CURLLoss.from_config(OmegaConf.create({"name": "curl"}), feature_dim=4).encoder_double_step is False
+    assert registry.entry("curl").loss is CURLLoss
+    dims = {"feature_dim": F, "action_dim": A, "obs_shape": (C, HW, HW)}
+    agent = compose_cfg(["agent=curl"]).agent
+    d = CURLLoss.from_config(agent, **dims)  # conf/agent/curl.yaml: the single encoder step
+    assert d.encoder_double_step is False and d.extra_encoder_steps == 0 and d.W.shape == (F, F)
+    agent.aux.encoder_double_step = True
+    m = CURLLoss.from_config(agent, **dims)
+    assert m.encoder_double_step is True and m.extra_encoder_steps == 1
     with pytest.raises(ValueError, match="encoder_double_step"):
-        CURLLoss.from_config({"encoder_double_step": "yes"}, feature_dim=F)
+        CURLLoss(F, encoder_double_step="yes")  # type: ignore[arg-type]
+    with pytest.raises(ConfigError, match="agent.augment='identity' is invalid with agent.aux.name='curl'"):
+        validate(compose_cfg(["agent=curl", "agent.augment=identity"]))
     m = make_loss()
     assert m.n_views == 2 and m.updates_encoder and m.ema_pairs() == []
+    assert not m.steps_before_actor
     groups = m.param_groups()
     assert len(groups) == 1 and groups[0]["params"] == [m.W]  # W only: the encoder is the module's
     torch.manual_seed(1)

@@ -8,9 +8,11 @@ import math
 
 import pytest
 import torch
+from cfg import compose_cfg
 from helpers import perturb as _perturb
 from helpers import random_batch
 from omegaconf import OmegaConf
+from torch import nn
 
 from s2r_lightning.losses.base import AuxBatch
 from s2r_lightning.losses.dbc import DBCLoss, transition_distance
@@ -136,12 +138,11 @@ def test_networks_by_hand() -> None:
     pt = ProbabilisticTransition(F, A, hidden_dim=H, min_sigma=0.01, max_sigma=3.0)
     dt = DeterministicTransition(F, A, hidden_dim=H)
     dec = RewardDecoder(F, hidden_dim=H)
-    for net in (pt, dt, dec):  # weight_init: orthogonal linears, zero biases
+    for net in (pt, dt, dec):  # PyTorch's default init (the original's): U(+-1/sqrt(fan_in)) for both
         for lin in (m for m in net.modules() if isinstance(m, torch.nn.Linear)):
-            w = lin.weight
-            gram = w.T @ w if w.shape[0] >= w.shape[1] else w @ w.T
-            torch.testing.assert_close(gram, torch.eye(gram.shape[0]))
-            assert torch.all(lin.bias == 0)
+            bound = 1 / math.sqrt(lin.in_features)
+            assert lin.weight.abs().max() <= bound and lin.bias.abs().max() <= bound
+            assert torch.any(lin.bias != 0)
         _perturb(net, 5)
     x = torch.relu(_ln(_fc(torch.cat([z, a], -1), pt.trunk.fc), pt.trunk.ln))
     mu, sigma = pt(z, a)
@@ -432,28 +433,48 @@ def test_metric_names() -> None:
     assert DBCLoss.n_views == 1 and DBCLoss.updates_encoder
 
 
-def test_from_config_reads_the_keys_and_defaults() -> None:
-    cfg = OmegaConf.create({
-        "name": "dbc", "lr": 1e-3, "beta1": 0.9, "bisim_coef": 0.25,
-        "transition": "deterministic", "hidden_dim": 32, "decoder_weight_decay": 1e-5,
-    })
-    m = DBCLoss.from_config(cfg, feature_dim=F, action_dim=A, discount=0.95)
+def test_from_config_reads_the_keys_and_the_yaml_values() -> None:
+    dims = {"feature_dim": F, "action_dim": A, "obs_shape": (C, HW, HW)}
+    d = DBCLoss.from_config(compose_cfg(["agent=dbc"]).agent, **dims)  # conf/agent/dbc.yaml
+    assert (d.discount, d.bisim_coef, d.transition_kind, d.decoder_weight_decay) == (0.99, 0.5, "probabilistic", 1e-7)
+    assert isinstance(d.transition, ProbabilisticTransition)
+    assert d.transition.trunk.fc.out_features == 512
+    agent = compose_cfg(["agent=dbc", "agent.discount=0.95", "agent.aux.bisim_coef=0.25", "agent.aux.transition=deterministic",
+                         "agent.aux.hidden_dim=32", "agent.aux.decoder_weight_decay=1e-5"]).agent
+    m = DBCLoss.from_config(agent, **dims)
     assert (m.discount, m.bisim_coef, m.transition_kind) == (0.95, 0.25, "deterministic")
     assert m.transition.trunk.fc.out_features == 32 and m.reward_decoder.net[0].out_features == 32
     assert m.transition.trunk.fc.in_features == F + A
     assert m.param_groups()[0]["weight_decay"] == 1e-5
-    dims = {"feature_dim": F, "action_dim": A, "discount": 0.99}
-    d = DBCLoss.from_config(OmegaConf.create({"name": "dbc"}), **dims)
-    assert (d.bisim_coef, d.transition_kind, d.decoder_weight_decay) == (0.5, "probabilistic", 1e-7)
-    assert isinstance(d.transition, ProbabilisticTransition)
-    assert d.transition.trunk.fc.out_features == 512
+    untyped = OmegaConf.create(OmegaConf.to_container(agent))  # a config without the schema
+    untyped.aux.transition_model_type = ""
     with pytest.raises(ValueError, match="transition_model_type"):
-        DBCLoss.from_config({"transition_model_type": ""}, **dims)
+        DBCLoss.from_config(untyped, **dims)
+
+
+def test_transition_model_and_reward_decoder_keep_pytorch_default_init() -> None:
+    """The original's T and reward decoder are not re-initialised: every nn.Linear holds what a
+    fresh nn.Linear draws (same RNG stream, same order), not orthogonal weights and zero biases."""
+    torch.manual_seed(0)
+    loss = DBCLoss(F, A, hidden_dim=H)
+    torch.manual_seed(0)
+    # the Linear layers in the order DBCLoss creates them: T's trunk, mu, sigma; the decoder's two
+    expected = [nn.Linear(F + A, H), nn.Linear(H, F), nn.Linear(H, F), nn.Linear(F, H), nn.Linear(H, 1)]
+    got = [m for m in (*loss.transition.modules(), *loss.reward_decoder.modules()) if isinstance(m, nn.Linear)]
+    assert len(got) == len(expected)
+    for mine, ref in zip(got, expected, strict=True):
+        assert torch.equal(mine.weight, ref.weight) and torch.equal(mine.bias, ref.bias)
+        assert mine.bias.abs().sum() > 0  # orthogonal init (nets.init.weight_init) zeroes the biases
+    w = loss.transition.trunk.fc.weight
+    assert not torch.allclose(w @ w.T, torch.eye(H), atol=1e-3)  # rows not orthonormal
+    deterministic = DBCLoss(F, A, hidden_dim=H, transition="deterministic")
+    assert all(m.bias.abs().sum() > 0 for m in deterministic.transition.modules() if isinstance(m, nn.Linear))
 
 
 def test_sac_module_update_with_dbc() -> None:
     """Wired into SACModule: the optimiser layout of the contract, and updates that run."""
-    from s2r_lightning.module import SACHyper, SACModule
+    from s2r_lightning.hyper import SACHyper
+    from s2r_lightning.module import SACModule
 
     hp = SACHyper(feature_dim=F, hidden_dim=H, num_filters=8, crop_size=HW, augment="identity")
     torch.manual_seed(0)

@@ -59,7 +59,9 @@ def test_ddp_two_ranks_train_in_sync_and_resume_exactly(tmp_path: Path) -> None:
 def _sync_check_worker(rank: int, port: int, perturb: bool, results) -> None:
     import torch.distributed as dist
 
-    from s2r_lightning.module import SACHyper, SACModule
+    from s2r_lightning import ddp
+    from s2r_lightning.hyper import SACHyper
+    from s2r_lightning.module import SACModule
 
     dist.init_process_group("gloo", init_method=f"tcp://127.0.0.1:{port}", rank=rank, world_size=2)
     try:
@@ -69,7 +71,7 @@ def _sync_check_worker(rank: int, port: int, perturb: bool, results) -> None:
             with torch.no_grad():
                 m.log_alpha.add_(1e-6)
         try:
-            m.assert_ranks_in_sync()
+            ddp.assert_ranks_in_sync(m, env_step=m.counters.total_env_steps)
             results[rank] = "in sync"
         except RuntimeError as err:
             results[rank] = str(err)

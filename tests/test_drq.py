@@ -12,7 +12,8 @@ from helpers import random_batch
 
 import s2r_lightning.module as module_mod
 from s2r_lightning.data.augment import eval_transform, make_views, replicate_pad
-from s2r_lightning.module import SACHyper, SACModule
+from s2r_lightning.hyper import SACHyper
+from s2r_lightning.module import SACModule
 
 B, SIZE, PAD = 6, 24, 4
 
@@ -81,12 +82,9 @@ def _hand_target(mod: SACModule, next_views: torch.Tensor, batch, noise: torch.T
 
 def _run_update(mod: SACModule, views: torch.Tensor, next_views: torch.Tensor, batch, monkeypatch) -> dict:
     losses: dict[str, torch.Tensor] = {}
-
-    def step(opt, loss, name, norm_of=None):
-        losses[name] = loss.detach()
-
     monkeypatch.setattr(module_mod, "make_views", lambda *a, **kw: (views, next_views))
-    monkeypatch.setattr(mod, "_step", step)
+    mod.on_loss = lambda name, loss: losses.__setitem__(name, loss.detach())
+    mod.apply_steps = False  # every loss from the same weights
     torch.manual_seed(11)  # the first normal draw of the update is the target path's a' noise
     mod.update(batch)
     return losses
@@ -139,13 +137,13 @@ def test_drq_gradient_routing_matches_rad() -> None:
         "log_alpha": [mod.log_alpha], "target": list(mod.critic_target.parameters()),
     }
 
-    def step(opt, loss, name, norm_of=None):
+    def observe(name: str, loss: torch.Tensor) -> None:
         for p in mod.parameters():
             p.grad = None
         loss.backward()
         seen[name] = {g for g, ps in groups.items() if any(p.grad is not None and p.grad.abs().sum() > 0 for p in ps)}
 
-    mod._step = step  # type: ignore[method-assign]
+    mod.on_loss, mod.apply_steps = observe, False
     mod.update(random_batch(B, size=SIZE))
     assert seen["critic_loss"] == {"encoder", "critic_q"}
     assert seen["actor_loss"] == {"actor"}

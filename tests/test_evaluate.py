@@ -1,4 +1,4 @@
-"""Evaluating a saved agent: load_from_checkpoint, the CLI's episodes, settings, video and JSON."""
+"""Evaluating a saved agent: build.load_module, the CLI's episodes, settings, video and JSON."""
 
 from __future__ import annotations
 
@@ -11,6 +11,7 @@ import pytest
 import torch
 from cfg import TINY, compose_cfg
 
+from s2r_lightning import build
 from s2r_lightning.module import SACModule
 from s2r_lightning.train import train
 
@@ -22,17 +23,19 @@ def trained(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return run_dir
 
 
-def test_load_from_checkpoint_rebuilds_the_agent(trained: Path) -> None:
+def test_load_module_rebuilds_the_agent(trained: Path) -> None:
     path = trained / "checkpoints" / "last.ckpt"
-    module = SACModule.load_from_checkpoint(path)
+    module = build.load_module(path)
     ckpt = torch.load(path, weights_only=False, map_location="cpu")
     assert module.aux is not None and module.counters.env_steps == ckpt["counters"]["env_steps"]
     for k, v in module.state_dict().items():
         assert torch.equal(v, ckpt["state_dict"][k]), k
     obs = torch.randint(0, 256, module.obs_shape, dtype=torch.uint8)
     assert module.act(obs, deterministic=True).shape == (module.action_dim,)
-    bf16 = SACModule.load_from_checkpoint(path, precision="bf16-mixed")  # keyword overrides
+    bf16 = build.load_module(path, precision="bf16-mixed")  # keyword overrides
     assert bf16.precision == "bf16-mixed"
+    with pytest.raises(NotImplementedError, match="build.load_module"):  # not Lightning's loader
+        SACModule.load_from_checkpoint(path)
 
 
 def _evaluate(*args: str, cwd: Path) -> subprocess.CompletedProcess:

@@ -1,16 +1,21 @@
-"""SACModule: gradient routing of each loss, update frequencies, EMA arithmetic, finiteness."""
+"""SACModule: gradient routing of each loss, the order of the steps, update frequencies, EMA
+arithmetic, finiteness, and that the S2R loss gets the critic's target encoder."""
 
 from __future__ import annotations
 
+import copy
+
 import pytest
 import torch
-from helpers import random_batch
+from helpers import perturb, random_batch
 from s2r_lightning.callbacks import TargetEMA, soft_update
 from torch import nn
 
+from s2r_lightning.hyper import SACHyper
+from s2r_lightning.losses.base import AuxBatch
 from s2r_lightning.losses.s2r import MCEBLoss
 from s2r_lightning.metrics_log import NonFiniteLossError
-from s2r_lightning.module import SACHyper, SACModule
+from s2r_lightning.module import SACModule
 
 
 def make_module(aux: bool = False, **kw) -> SACModule:
@@ -37,11 +42,12 @@ def param_groups(m: SACModule) -> dict[str, list[nn.Parameter]]:
 
 
 def record_routing(m: SACModule) -> dict[str, set[str]]:
-    """Backprop each loss alone (grads cleared before each) and note which groups got gradient."""
+    """Backprop each loss alone (grads cleared before each, no step) and note which groups got
+    gradient."""
     groups = param_groups(m)
     seen: dict[str, set[str]] = {}
 
-    def step(opt, loss, name, norm_of=None):
+    def observe(name: str, loss: torch.Tensor) -> None:
         for p in m.parameters():
             p.grad = None
         loss.backward()
@@ -53,7 +59,7 @@ def record_routing(m: SACModule) -> dict[str, set[str]]:
         for p in m.parameters():
             p.grad = None
 
-    m._step = step  # type: ignore[method-assign]
+    m.on_loss, m.apply_steps = observe, False
     m.update(random_batch())
     return seen
 
@@ -244,16 +250,16 @@ def test_act_shapes_and_bounds() -> None:
 def test_encoder_gradient_norms_are_logged_per_loss() -> None:
     m = make_module(aux=True)
     seen: dict[str, torch.Tensor] = {}
-    step = m._step
+    encoder = list(m.critic.encoder.parameters())
 
-    def spy(opt, loss, name, norm_of=None):
-        norm = step(opt, loss, name, norm_of)
-        if norm_of is not None:  # the norm the update reports is that of the grads just computed
-            grads = [p.grad for p in norm_of.parameters() if p.grad is not None]
-            seen[name] = torch.cat([g.flatten() for g in grads]).norm()
-        return norm
+    def observe(name: str, loss: torch.Tensor) -> None:
+        if name not in ("critic_loss", "aux_loss"):  # the losses that reach the encoder
+            return
+        # the norm the update reports is that of this loss's own encoder gradient
+        grads = torch.autograd.grad(loss, encoder, retain_graph=True, allow_unused=True)
+        seen[name] = torch.cat([g.flatten() for g in grads if g is not None]).norm()
 
-    m._step = spy  # type: ignore[method-assign]
+    m.on_loss = observe
     metrics = m.update(random_batch())
     torch.testing.assert_close(metrics["train/encoder_grad_norm"], seen["critic_loss"])
     torch.testing.assert_close(metrics["train/aux_encoder_grad_norm"], seen["aux_loss"])
@@ -271,3 +277,67 @@ def test_multi_view_loss_refuses_identity_augmentation() -> None:
     aux = MCEBLoss(feature_dim=50, action_dim=2, hidden_dim=32, latent_dim=16)
     with pytest.raises(ValueError, match="augment='identity'.*every view would be identical"):
         SACModule(obs_shape=(9, 24, 24), action_dim=2, hp=hp, aux=aux)
+
+
+# ----------------------------------------------------------------------------- step order
+def step_order(m: SACModule, updates: int = 2) -> list[list[str]]:
+    """The losses each update steps on, in the order it steps them."""
+    order: list[list[str]] = []
+    m.on_loss = lambda name, loss: order[-1].append(name)
+    for i in range(updates):
+        order.append([])
+        m.update(random_batch(seed=i))
+    return order
+
+
+@pytest.mark.parametrize("name", ["rad", "s2r", "curl", "sac_ae"])
+def test_the_aux_step_follows_the_actor_step(name: str) -> None:
+    m = make_module(aux=name == "s2r") if name in ("rad", "s2r") else _baseline_module(name)
+    aux = [] if name == "rad" else ["aux_loss"]
+    assert step_order(m) == [["critic_loss", "actor_loss", "alpha_loss", *aux], ["critic_loss", *aux]]
+
+
+def test_dbc_steps_its_aux_loss_between_the_critic_and_the_actor() -> None:
+    """DBC's original update: critic, then the encoder / transition / reward-decoder step, then
+    the actor and temperature (which read the encoder that step moved)."""
+    m = _baseline_module("dbc")
+    assert m.aux.steps_before_actor and not MCEBLoss.steps_before_actor
+    assert step_order(m) == [["critic_loss", "aux_loss", "actor_loss", "alpha_loss"], ["critic_loss", "aux_loss"]]
+
+
+# ----------------------------------------------------------------------------- S2R targets
+def test_s2r_targets_come_from_the_critics_target_encoder() -> None:
+    """With critic_target moved away from the critic, the S2R loss of an update is the one
+    computed with the target encoder rho_bar; with the online encoder in its place it is not."""
+    torch.manual_seed(0)
+    m = make_module(aux=True)
+    perturb(m.critic_target, 3)
+    seen: dict = {}
+
+    def snapshot(aux: nn.Module, args: tuple) -> None:
+        # everything the aux loss depends on, as it is when the update calls it
+        b = args[0]
+        seen["batch"] = AuxBatch(views=b.views.clone(), next_views=b.next_views.clone(), action=b.action.clone(),
+                                 reward=b.reward.clone(), not_done=b.not_done.clone(), target_next_feat=None)
+        seen["rng"] = torch.get_rng_state()
+        seen["aux"] = copy.deepcopy(aux)
+        seen["online"] = copy.deepcopy(m.critic.encoder)
+        seen["target"] = copy.deepcopy(m.critic_target.encoder)
+
+    m.aux.register_forward_pre_hook(snapshot)
+    losses: dict[str, torch.Tensor] = {}
+    m.on_loss = lambda name, loss: losses.__setitem__(name, loss.detach())
+    metrics = m.update(random_batch())
+
+    def by_hand(target_encoder: nn.Module) -> tuple[torch.Tensor, torch.Tensor]:
+        torch.set_rng_state(seen["rng"])  # the update's reparameterisation noise
+        with torch.no_grad():  # values only
+            loss, mets = seen["aux"].forward(seen["batch"], seen["online"], target_encoder)
+        return loss, mets["train/s2r/joint_nll"]
+
+    loss, joint_nll = by_hand(seen["target"])
+    torch.testing.assert_close(losses["aux_loss"], loss)
+    torch.testing.assert_close(metrics["train/s2r/joint_nll"], joint_nll)
+    mutant_loss, mutant_nll = by_hand(seen["online"])
+    assert abs(float(mutant_nll) - float(joint_nll)) > 1e-3
+    assert abs(float(mutant_loss) - float(loss)) > 1e-3

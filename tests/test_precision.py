@@ -7,8 +7,9 @@ import torch
 from helpers import random_batch
 
 from s2r_lightning import precision
+from s2r_lightning.hyper import SACHyper
 from s2r_lightning.losses.s2r import MCEBLoss
-from s2r_lightning.module import SACHyper, SACModule
+from s2r_lightning.module import SACModule
 from s2r_lightning.nets.encoder import ConvTrunk, FeatureHead
 
 
@@ -53,13 +54,7 @@ def test_bf16_mixed_runs_only_the_encoders_convs_and_fc_in_bf16() -> None:
     m = make_module("bf16-mixed")
     seen = _record_dtypes(m)
     losses: dict[str, torch.Tensor] = {}
-    step = m._step
-
-    def spy(opt, loss, name, norm_of=None):
-        losses[name] = loss
-        return step(opt, loss, name, norm_of)
-
-    m._step = spy  # type: ignore[method-assign]
+    m.on_loss = losses.__setitem__
     m.update(random_batch(action_dim=2))
     bf16, fp32 = {torch.bfloat16}, {torch.float32}
     assert seen["encoder:Conv2d"] == bf16 and seen["encoder:ConvTrunk"] == bf16

@@ -276,7 +276,8 @@ def test_module_builds_one_aux_optimiser_with_a_decayed_decoder_group() -> None:
     update trains both."""
     from helpers import random_batch
 
-    from s2r_lightning.module import SACHyper, SACModule
+    from s2r_lightning.hyper import SACHyper
+    from s2r_lightning.module import SACModule
 
     hp = SACHyper(hidden_dim=16, augment="identity", crop_size=HW, feature_dim=F, num_filters=NF)
     aux = SACAELoss((C, HW, HW), feature_dim=F, num_filters=NF)
@@ -365,20 +366,24 @@ def test_bad_batch_shape_raises() -> None:
 
 
 def test_from_config_reads_the_aux_keys() -> None:
+    from cfg import compose_cfg
     from omegaconf import OmegaConf
 
-    sizes = {"obs_shape": (C, HW, HW), "feature_dim": F, "num_layers": 2, "num_filters": NF}
-    cfg = OmegaConf.create(
-        {"name": "sac_ae", "latent_lambda": 1.0e-3, "decoder_weight_decay": "2e-7", "bits": 8}
-    )
-    m = SACAELoss.from_config(cfg, **sizes)
+    sizes = {"obs_shape": (C, HW, HW), "feature_dim": F, "action_dim": 2}
+    d = SACAELoss.from_config(compose_cfg(["agent=sac_ae"]).agent, **sizes)  # conf/agent/sac_ae.yaml
+    assert (d.latent_lambda, d.decoder_weight_decay, d.bits) == (1e-6, 1e-7, 5)
+    agent = compose_cfg(["agent=sac_ae", "agent.num_layers=2", f"agent.num_filters={NF}", "agent.aux.latent_lambda=1e-3",
+                         "agent.aux.bits=8"]).agent
+    untyped = OmegaConf.create(OmegaConf.to_container(agent))  # values the schema would type
+    untyped.aux.decoder_weight_decay = "2e-7"
+    m = SACAELoss.from_config(untyped, **sizes)
     assert (m.latent_lambda, m.decoder_weight_decay, m.bits) == (1e-3, 2e-7, 8)
     assert m.param_groups()[0]["weight_decay"] == 2e-7
     assert m.decoder.fc.in_features == F
     assert len([x for x in m.decoder.deconvs if isinstance(x, nn.ConvTranspose2d)]) == 2
-    d = SACAELoss.from_config({"name": "sac_ae"}, **sizes)
-    assert (d.latent_lambda, d.decoder_weight_decay, d.bits) == (1e-6, 1e-7, 5)
-    assert SACAELoss.from_config({"bits": 6.0}, **sizes).bits == 6  # what config.py accepts
+    untyped.aux.bits = 6.0
+    assert SACAELoss.from_config(untyped, **sizes).bits == 6  # what config.py accepts
     for bits in (9, 4.5):
+        untyped.aux.bits = bits
         with pytest.raises(ValueError, match="bits"):
-            SACAELoss.from_config({"bits": bits}, **sizes)
+            SACAELoss.from_config(untyped, **sizes)

@@ -9,13 +9,14 @@ import os
 import shutil
 import subprocess
 import sys
+import typing
 from pathlib import Path
 
 import pytest
 from cfg import compose_cfg
 from hydra import compose, initialize_config_dir
 from hydra.errors import ConfigCompositionException
-from omegaconf import OmegaConf
+from omegaconf import MISSING, OmegaConf
 
 from s2r_lightning import schema
 from s2r_lightning.config import (
@@ -27,6 +28,7 @@ from s2r_lightning.config import (
     validate,
     without_internal_options,
 )
+from s2r_lightning.losses import registry
 
 ENV = {**os.environ, "HYDRA_FULL_ERROR": "0", "OMP_NUM_THREADS": "1"}
 
@@ -49,9 +51,11 @@ def test_every_group_option_composes_onto_the_schema(group: str) -> None:
         cfg = compose_cfg(["task=hopper_stand"] if (group, option) == ("task", "generic") else [f"{group}={option}"])
         assert OmegaConf.get_type(cfg) is schema.TrainSchema
         assert OmegaConf.get_type(cfg.agent) is schema.AgentSchema and OmegaConf.get_type(cfg.task) is schema.TaskSchema
-        aux = schema.AUX_SCHEMAS.get(cfg.agent.aux.name)
+        aux = registry.schemas().get(cfg.agent.aux.name)
         if aux is not None:  # the agent file merges its aux schema in: aux's keys are typed and closed
             assert OmegaConf.get_type(cfg.agent.aux) is aux
+        # the schema holds no values: the files set every key of it
+        assert OmegaConf.missing_keys(cfg) == set(), (group, option)
         validate(cfg)
 
 
@@ -59,14 +63,44 @@ def test_every_group_option_composes_onto_the_schema(group: str) -> None:
 def test_every_agent_types_its_aux_keys(agent: str) -> None:
     cfg = compose_cfg([f"agent={agent}"])
     name = cfg.agent.aux.name
-    assert name == "none" or name in schema.AUX_SCHEMAS, f"agent={agent}: add an aux_{name}_schema to schema.py"
-    if name != "none":
-        keys = {f.name for f in dataclasses.fields(schema.AUX_SCHEMAS[name])}
+    assert name in registry.names(), f"agent={agent}: no auxiliary loss registers {name!r} (losses/registry.py)"
+    if name != registry.NONE:
+        keys = {f.name for f in dataclasses.fields(registry.entry(name).schema)}
         assert set(cfg.agent.aux) == keys  # no schema key the YAML lacks, no YAML key left untyped
 
 
-def _defaults(cls: type) -> dict:
-    return OmegaConf.to_container(OmegaConf.structured(cls))
+#: schema fields that stay null / empty where no file sets them (optional blocks, "not set")
+OPTIONAL = {("TaskSchema", "action_repeat"), ("TaskSchema", "critic_lr"), ("TaskSchema", "actor_lr"),
+            ("SettingSchema", "background"), ("LoggerSchema", "wandb"), ("AgentSchema", "aux"),
+            ("TrainSchema", "preset")}
+
+
+def _schema_classes() -> list[type]:
+    """TrainSchema, every aux schema, and every dataclass below them."""
+    todo, seen = [schema.TrainSchema, *registry.schemas().values()], []
+    while todo:
+        cls = todo.pop()
+        if cls in seen:
+            continue
+        seen.append(cls)
+        for hint in typing.get_type_hints(cls).values():
+            todo += [t for t in (hint, *typing.get_args(hint), *(a for t in typing.get_args(hint) for a in typing.get_args(t)))
+                     if dataclasses.is_dataclass(t)]
+    return seen
+
+
+def test_the_schema_restates_no_default() -> None:
+    """The YAML files are the one place a default lives: every schema field is MISSING, or
+    null / empty for the optional ones."""
+    for cls in _schema_classes():
+        for f in dataclasses.fields(cls):
+            if f.default is dataclasses.MISSING and dataclasses.is_dataclass(f.default_factory):
+                continue  # a section of its own: checked as a class of its own
+            value = f.default if f.default is not dataclasses.MISSING else f.default_factory()  # type: ignore[misc]
+            if (cls.__name__, f.name) in OPTIONAL:
+                assert value in (None, {}), f"{cls.__name__}.{f.name} = {value!r}"
+            else:
+                assert value == MISSING, f"{cls.__name__}.{f.name} = {value!r}: the YAML holds the default"
 
 
 @pytest.mark.parametrize(
@@ -77,30 +111,24 @@ def _defaults(cls: type) -> dict:
         (schema.SettingSchema, "setting/default.yaml", None),
         (schema.TrainerSchema, "trainer/default.yaml", None),
         (schema.LoggerSchema, "logger/default.yaml", None),
-        (schema.S2RAuxSchema, "agent/s2r.yaml", "aux"),
-        (schema.CurlAuxSchema, "agent/curl.yaml", "aux"),
-        (schema.SacAeAuxSchema, "agent/sac_ae.yaml", "aux"),
-        (schema.DbcAuxSchema, "agent/dbc.yaml", "aux"),
+        *((registry.entry(name).schema, f"agent/{name}.yaml", "aux") for name in registry.names()[1:]),
     ],
 )
-def test_schema_defaults_are_the_yaml_defaults(cls: type, path: str, key: str | None) -> None:
+def test_the_base_files_set_every_schema_key(cls: type, path: str, key: str | None) -> None:
     yaml = OmegaConf.to_container(OmegaConf.load(CONF_DIR / path))
     yaml.pop("defaults", None)
     yaml = yaml[key] if key else yaml
-    ours = _defaults(cls)
-    for k, v in yaml.items():
-        assert ours[k] == v, f"{cls.__name__}.{k}: {ours[k]!r} != {path}'s {v!r}"
-    extra = set(ours) - set(yaml) - {"wandb"}  # logger.wandb: logger/wandb.yaml's optional block
-    assert not extra, f"{cls.__name__} has keys {path} lacks: {extra}"
+    ours = {f.name for f in dataclasses.fields(cls)}
+    assert set(yaml) <= ours, f"{path} has keys {cls.__name__} lacks: {set(yaml) - ours}"
+    unset = ours - set(yaml) - {"aux", "wandb"}  # agent.aux: its own file; logger/wandb.yaml's block
+    assert not unset, f"{cls.__name__} has keys {path} does not set: {unset}"
 
 
-def test_train_yaml_keys_are_the_schema_defaults() -> None:
+def test_train_yaml_sets_every_top_level_key() -> None:
     yaml = OmegaConf.to_container(OmegaConf.load(CONF_DIR / "train.yaml"))
     assert yaml["defaults"][0] == schema.TRAIN_SCHEMA  # merged first: the YAML lands on the typed schema
-    ours = _defaults(schema.TrainSchema)
-    for k, v in yaml.items():
-        if k not in ("defaults", "hydra"):
-            assert ours[k] == v, k
+    groups = {"task", "agent", "setting", "trainer", "logger", "preset"}  # their own files
+    assert {f.name for f in dataclasses.fields(schema.TrainSchema)} - groups == set(yaml) - {"defaults", "hydra"}
 
 
 @pytest.mark.parametrize(
@@ -229,7 +257,7 @@ def test_help_offers_no_internal_choices(tmp_path: Path) -> None:
     assert proc.returncode == 0 and proc.stdout.strip() == help_text()
     text = proc.stdout
     assert "s2r_views3" in text and "cup_catch" in text and "smoke" in text
-    internal = ["_base", "generic", schema.TRAIN_SCHEMA, *map(schema.aux_schema_name, schema.AUX_SCHEMAS)]
+    internal = ["_base", "generic", schema.TRAIN_SCHEMA, *map(schema.aux_schema_name, registry.schemas())]
     assert not [w for w in internal if w in text], text
     assert sorted(tmp_path.iterdir()) == []
 

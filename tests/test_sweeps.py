@@ -3,11 +3,13 @@ the submitit local launcher, and `make sweep`'s seed ranges."""
 
 from __future__ import annotations
 
+import re
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+from omegaconf import OmegaConf
 
 TINY_SWEEP = ["preset=smoke", "agent=rad", "task=cartpole_swingup", "steps=96", "env.episode_length=48",
               "agent.init_steps=4", "eval.every=96", "eval.episodes=1", "eval.video=false", "logger=quiet"]
@@ -32,15 +34,57 @@ def test_a_hyperparameter_sweep_gives_every_job_its_own_run_dir(tmp_path: Path) 
     assert list((tmp_path / "runs" / "_sweeps").glob("*/multirun.yaml"))
 
 
+#: what `make sweep LAUNCHER=local` adds: each job's torch threads from the launcher's cpus_per_task
+LOCAL_THREADS = "trainer.threads=${hydra:launcher.cpus_per_task}"
+
+
 def test_the_submitit_local_launcher_runs_a_seed_sweep(tmp_path: Path) -> None:
     pytest.importorskip("hydra_plugins.hydra_submitit_launcher")
-    proc = sweep(tmp_path, "hydra/launcher=local", "seed=1,2", "resume=auto")
+    proc = sweep(tmp_path, "hydra/launcher=local", "seed=1,2", "resume=auto", LOCAL_THREADS)
     assert proc.returncode == 0, proc.stderr[-2000:]
     dirs = run_dirs(tmp_path / "runs")
     assert [d.parent.name for d in dirs] == ["seed_1", "seed_2"]
+    assert not [d for d in dirs if "threads" in d.name]  # how fast a job runs is no part of its path
     assert all((d / "checkpoints" / "last.ckpt").is_file() for d in dirs)
-    again = sweep(tmp_path, "hydra/launcher=local", "seed=1,2", "resume=auto")  # a requeue: both resume
+    # ${hydra:...} resolved inside each job, to the launcher's cpus_per_task (1), not trainer's `auto`
+    assert [OmegaConf.load(d / "config.yaml").trainer.threads for d in dirs] == [1, 1]
+    again = sweep(tmp_path, "hydra/launcher=local", "seed=1,2", "resume=auto", LOCAL_THREADS)  # a requeue: both resume
     assert again.returncode == 0, again.stderr[-2000:]
+
+
+@pytest.mark.parametrize("gpus", [None, "2"])
+def test_the_local_launcher_gives_jobs_the_gpus_of_s2r_local_gpus(monkeypatch: pytest.MonkeyPatch, gpus: str | None) -> None:
+    pytest.importorskip("hydra_plugins.hydra_submitit_launcher")
+    from hydra import compose, initialize_config_dir
+    from hydra.utils import instantiate
+
+    from s2r_lightning.config import CONF_DIR
+
+    if gpus is None:
+        monkeypatch.delenv("S2R_LOCAL_GPUS", raising=False)
+    else:
+        monkeypatch.setenv("S2R_LOCAL_GPUS", gpus)
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base=None):
+        cfg = compose(config_name="train", overrides=["hydra/launcher=local"], return_hydra_config=True)
+    launcher = instantiate(cfg.hydra.launcher)  # what submitit's local executor is given
+    # submitit sets each job's CUDA_VISIBLE_DEVICES to 0..gpus_per_node-1 ("" for 0: no GPU)
+    assert launcher.params["gpus_per_node"] == (0 if gpus is None else 2)
+
+
+def make_sweep_line(*variables: str) -> str:
+    repo = Path(__file__).resolve().parents[1]
+    out = subprocess.run(["make", "-n", "-s", "-C", str(repo), "sweep", *variables, "STAMP="],
+                         capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    return " ".join(out.stdout.replace("\\\n", " ").split())
+
+
+def test_make_sweep_local_passes_the_gpu_count_and_the_threads() -> None:
+    line = make_sweep_line("LAUNCHER=local", "GPUS=2")
+    assert line.startswith("S2R_LOCAL_GPUS=2 ") and f"'{LOCAL_THREADS}'" in line
+    assert re.match(r"S2R_LOCAL_GPUS=\d+ ", make_sweep_line("LAUNCHER=local"))  # nvidia-smi's count, else 0
+    slurm = make_sweep_line("LAUNCHER=slurm")
+    assert "S2R_LOCAL_GPUS" not in slurm and "trainer.threads" not in slurm  # SLURM sizes its own jobs
 
 
 def test_sweeping_a_task_without_a_config_file_is_refused(tmp_path: Path) -> None:

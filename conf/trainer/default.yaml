@@ -12,6 +12,7 @@ precision: 32-true
 channels_last: null          # NHWC convolutions: null = with bf16-mixed only (faster there; not in fp32) | true | false
 deterministic: false         # true: deterministic kernels (bit-exact reruns on the CPU)
 # torch intra-op threads of this process. auto: the cores in its CPU affinity divided by the jobs
-# sharing them (S2R_JOBS_SHARING_CPUS, set by the campaign and LAUNCHER=local sweeps), at least 1.
-# Processes with a thread per core each spin against each other on a shared CPU.
+# sharing them (S2R_JOBS_SHARING_CPUS, set by the campaign), at least 1. `make sweep LAUNCHER=local`
+# sets it to the launcher's cpus_per_task. Processes with a thread per core each spin against each
+# other on a shared CPU.
 threads: auto

@@ -1,20 +1,28 @@
-"""Factories: config -> objects. Values known only at run time (shapes) are constructor args."""
+"""Factories: config -> objects. Values known only at run time (shapes) are constructor args.
+
+The one place a SACModule is made from a config: `module` (a new agent), `load_module` (the agent
+of a checkpoint, rebuilt from the run config stored in it), with `target_ema` its EMA callback.
+"""
 
 from __future__ import annotations
 
 from pathlib import Path
 from typing import Any
 
+import lightning as L
 import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf
 
-from s2r_lightning.callbacks import BetaSchedule, ExponentialSchedule
+from s2r_lightning.callbacks import BetaSchedule, ExponentialSchedule, TargetEMA
 from s2r_lightning.counters import Counters
 from s2r_lightning.data.collector import Collector
 from s2r_lightning.data.replay import FrameReplayBuffer
+from s2r_lightning.hyper import SACHyper
+from s2r_lightning.losses import registry
 from s2r_lightning.losses.base import AuxLoss
-from s2r_lightning.module import SACHyper
+from s2r_lightning.losses.s2r import beta_views
+from s2r_lightning.module import SACModule
 
 
 def render_size(cfg: DictConfig) -> int:
@@ -69,65 +77,80 @@ def make_env(cfg: DictConfig, *, seed: int, split: str) -> Any:
 
 
 def hyper(cfg: DictConfig) -> SACHyper:
+    """The agent's SAC hyperparameters. Every key is in the composed config (each agent file
+    builds on conf/agent/_base.yaml): no default is restated here."""
     a = cfg.agent
+    # An agent without an aux loss has no aux optimiser (and no aux keys): SACHyper's stand unused.
+    aux_opt = {} if a.aux.name == registry.NONE else {"aux_lr": a.aux.lr, "aux_beta": a.aux.beta1}
     return SACHyper(
         feature_dim=a.feature_dim, hidden_dim=a.hidden_dim, num_layers=a.num_layers,
         num_filters=a.num_filters, discount=a.discount, init_temperature=a.init_temperature,
         actor_lr=a.actor_lr, actor_beta=a.actor_beta,  # a task's lr reaches only the agents that opt in (YAML)
         critic_lr=a.critic_lr, critic_beta=a.critic_beta,
-        alpha_lr=a.alpha_lr, alpha_beta=a.alpha_beta,
-        aux_lr=a.aux.get("lr", 1e-3), aux_beta=a.aux.get("beta1", 0.9),
+        alpha_lr=a.alpha_lr, alpha_beta=a.alpha_beta, **aux_opt,
         actor_update_freq=a.actor_update_freq, log_std_min=a.log_std_min, log_std_max=a.log_std_max,
         augment=a.augment, crop_size=encoder_size(cfg), share_next_crop=a.share_next_crop,
-        shift_pad=int(a.get("shift_pad", 4)),
-        log_prob_correction=a.get("log_prob_correction", "exact"),
-        feature_tanh=bool(a.get("feature_tanh", False)),
-        critic_views=int(a.get("critic_views", 1)), target_views=int(a.get("target_views", 1)),
+        shift_pad=int(a.shift_pad), log_prob_correction=a.log_prob_correction,
+        feature_tanh=bool(a.feature_tanh),
+        critic_views=int(a.critic_views), target_views=int(a.target_views),
     )
 
 
 def aux_loss(
-    cfg: DictConfig, *, feature_dim: int, action_dim: int, obs_shape: tuple[int, ...] | None = None
+    cfg: DictConfig, *, feature_dim: int, action_dim: int, obs_shape: tuple[int, ...]
 ) -> AuxLoss | None:
-    """The agent's auxiliary loss (None for `aux.name: none`). obs_shape: the stacked frame shape
-    (C, H, W) the env gives (SAC-AE's decoder reconstructs it at the encoder's input size)."""
-    aux = cfg.agent.aux
-    a = cfg.agent
-    if aux.name == "none":
+    """The agent's auxiliary loss (None for `aux.name: none`), from the registry. obs_shape: the
+    stacked frame shape (C, H, W) the env gives; the loss gets the (C, h, w) its encoder sees."""
+    name = cfg.agent.aux.name
+    if name == registry.NONE:
         return None
-    if aux.name == "curl":
-        from s2r_lightning.losses.curl import CURLLoss
-
-        return CURLLoss.from_config(aux, feature_dim=feature_dim)
-    if aux.name == "sac_ae":
-        from s2r_lightning.losses.sac_ae import SACAELoss
-
-        if obs_shape is None:
-            raise ValueError("aux.name='sac_ae' needs the observation shape")
-        size = encoder_size(cfg)
-        return SACAELoss.from_config(
-            aux, obs_shape=(int(obs_shape[0]), size, size), feature_dim=feature_dim,
-            num_layers=int(a.num_layers), num_filters=int(a.num_filters),
-        )
-    if aux.name == "dbc":
-        from s2r_lightning.losses.dbc import DBCLoss
-
-        return DBCLoss.from_config(aux, feature_dim=feature_dim, action_dim=action_dim, discount=float(a.discount))
-    from s2r_lightning.losses.s2r import MCEBLoss
-
-    return MCEBLoss(
-        feature_dim=feature_dim, action_dim=action_dim, latent_dim=aux.latent_dim,
-        hidden_dim=aux.hidden_dim, n_views=aux.n_views, objective=aux.objective,
-        predict=aux.predict, beta_init=[s(0) for s in beta_schedules(cfg)],
-        learn_predictor_std=aux.learn_predictor_std, targets=aux.targets,
+    size = encoder_size(cfg)
+    return registry.entry(name).loss.from_config(
+        cfg.agent, feature_dim=feature_dim, action_dim=action_dim,
+        obs_shape=(int(obs_shape[0]), size, size),
     )
+
+
+def module(cfg: DictConfig, *, obs_shape: tuple[int, ...], action_dim: int, **overrides: Any) -> SACModule:
+    """The agent of `cfg` for an env of these shapes (fresh weights: the aux loss is built first,
+    then the module, from the global torch RNG). `overrides` are SACModule keyword arguments
+    (counters, precision, channels_last, ...)."""
+    kwargs: dict[str, Any] = {
+        "obs_shape": tuple(obs_shape), "action_dim": int(action_dim), "hp": hyper(cfg),
+        "aux": aux_loss(cfg, feature_dim=int(cfg.agent.feature_dim), action_dim=int(action_dim),
+                        obs_shape=tuple(obs_shape)),
+        "log_every": int(cfg.logger.log_every),
+    }
+    kwargs.update(overrides)
+    return SACModule(**kwargs)
+
+
+def load_module(checkpoint_path: str | Path, map_location: Any = "cpu", **overrides: Any) -> SACModule:
+    """The agent saved in `checkpoint_path`, rebuilt from the run config stored in it (networks,
+    temperature, aux loss, counters; no optimiser, env or buffer). `overrides` are SACModule
+    keyword arguments (e.g. precision="bf16-mixed")."""
+    ckpt = torch.load(checkpoint_path, map_location=map_location, weights_only=False, mmap=True)
+    if not isinstance(ckpt, dict) or "run_config" not in ckpt or "module_shapes" not in ckpt:
+        raise ValueError(f"not a checkpoint of this project (or one from before module_shapes): {checkpoint_path}")
+    cfg = OmegaConf.create(ckpt["run_config"])
+    shapes = ckpt["module_shapes"]
+    agent = module(cfg, obs_shape=tuple(shapes["obs_shape"]), action_dim=int(shapes["action_dim"]), **overrides)
+    agent.load_state_dict(ckpt["state_dict"])
+    agent.on_load_checkpoint(ckpt)
+    agent.run_config = ckpt["run_config"]
+    return agent
+
+
+def target_ema(cfg: DictConfig) -> TargetEMA:
+    """The callback that moves the agent's targets (taus and cadence of cfg.agent)."""
+    a = cfg.agent
+    return TargetEMA(critic_tau=float(a.critic_tau), encoder_tau=float(a.encoder_tau), every=int(a.target_update_freq))
 
 
 def beta_schedules(cfg: DictConfig) -> list[ExponentialSchedule]:
     """One exponential schedule per view (shared start/end unless beta.per_view is given)."""
-    b = cfg.agent.aux.beta
-    per_view = b.per_view or [{"start": b.start, "end": b.end}] * cfg.agent.aux.n_views
-    return [ExponentialSchedule(start=float(v["start"]), end=float(v["end"]), length=int(b.length)) for v in per_view]
+    length = int(cfg.agent.aux.beta.length)
+    return [ExponentialSchedule(start=start, end=end, length=length) for start, end in beta_views(cfg.agent.aux)]
 
 
 def beta_callback(cfg: DictConfig) -> BetaSchedule | None:
@@ -167,8 +190,6 @@ def collector_factory(cfg: DictConfig, counters: Counters, first_env: Any | None
     def make(rank: int, world_size: int, device: torch.device) -> Collector:
         seed = int(cfg.seed) + 1000 * rank
         if rank > 0:  # its own crops and policy noise; parameters are rank 0's (DDP broadcast)
-            import lightning as L
-
             L.seed_everything(seed, workers=False, verbose=False)
         env = first_env if (rank == 0 and first_env is not None) else make_env(cfg, seed=seed, split="train")
         counters.world_size = world_size

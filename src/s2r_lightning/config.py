@@ -8,28 +8,24 @@ multi-line listing). `validate` checks the composed config before anything touch
 from __future__ import annotations
 
 import re
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
-from omegaconf.errors import OmegaConfBaseException
 
 from s2r_lightning import schema as _schema  # registers the typed schema with Hydra's ConfigStore
+from s2r_lightning.checks import boolean, check, choice, get, int_at_least, is_int, num, pos_float
+from s2r_lightning.errors import ConfigError
+from s2r_lightning.losses import registry
 
 CONF_DIR = Path(__file__).resolve().parent / "conf"
 if not CONF_DIR.is_dir():  # editable / source checkout: conf/ sits at the repository root
     CONF_DIR = Path(__file__).resolve().parents[2] / "conf"
 
 GROUPS = ("task", "agent", "setting", "trainer", "logger", "preset")
-#: agent.aux.name choices: the auxiliary losses of losses/ (build.aux_loss maps each to its class)
-AUX_NAMES = ("none", "s2r", "curl", "sac_ae", "dbc")
 IMAGE_EXTS = (".png", ".jpg", ".jpeg")
 VIDEO_EXTS = (".mp4", ".avi", ".gif")
-
-
-class ConfigError(ValueError):
-    """A user-facing configuration error (printed as one line, exit code 2)."""
 
 
 def _sweep_suffix() -> str:
@@ -129,56 +125,10 @@ def preprocess_argv(argv: Sequence[str]) -> list[str]:
     return out
 
 
-def _get(cfg: DictConfig, key: str) -> Any:
-    try:
-        return OmegaConf.select(cfg, key, throw_on_missing=True)
-    except OmegaConfBaseException as err:  # missing mandatory value, bad interpolation
-        first = str(err).strip().splitlines()[0]
-        raise ConfigError(f"{key}: {first}") from None
-
-
-def _check(cfg: DictConfig, key: str, ok: Callable[[Any], bool], allowed: str) -> Any:
-    value = _get(cfg, key)
-    try:
-        good = ok(value)
-    except (TypeError, ValueError):
-        good = False
-    if not good:
-        raise ConfigError(f"{key}={value!r} is invalid; allowed: {allowed}")
-    return value
-
-
-def _is_int(v: Any) -> bool:
-    return isinstance(v, int) and not isinstance(v, bool) or (isinstance(v, float) and v.is_integer())
-
-
-def _int(lo: int) -> Callable[[Any], bool]:
-    return lambda v: _is_int(v) and v >= lo
-
-
-def _num(v: Any) -> bool:
-    """A finite real number (bools are not numbers here; inf / nan are refused)."""
-    import math
-
-    return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
-
-
-def _pos_float(v: Any) -> bool:
-    return _num(v) and v > 0
-
-
-def _bool(v: Any) -> bool:
-    return isinstance(v, bool)
-
-
 #: seeds go to numpy's legacy RandomState (dm_control tasks): below 2**32, derived ones too
 SEED_LIMIT = 2**32
 #: rank r runs with seed + RANK_SEED_STRIDE * r (build.collector_factory)
 RANK_SEED_STRIDE = 1000
-
-
-def _choice(*choices: Any) -> Callable[[Any], bool]:
-    return lambda v: v in choices
 
 
 def _check_media_dir(key: str, path: Any, exts: tuple[str, ...]) -> None:
@@ -193,32 +143,32 @@ def _check_media_dir(key: str, path: Any, exts: tuple[str, ...]) -> None:
 
 def validate(cfg: DictConfig) -> None:
     """Raise ConfigError (one line) for the first invalid value; nothing is created on disk."""
-    seed = _check(cfg, "seed", _int(0), "an integer >= 0")
-    _check(cfg, "steps", _int(1), "an integer number of env steps >= 1")
-    _check(cfg, "run_dir", lambda v: isinstance(v, str) and v != "", "a directory path")
-    _check(cfg, "resume", lambda v: v is None or (isinstance(v, str) and v != ""), "null, last, auto, or a checkpoint path")
-    _check(cfg, "env.image_size", _int(16), "an integer >= 16 (pixels)")
-    _check(cfg, "env.frame_stack", _int(1), "an integer >= 1")
-    _check(cfg, "env.episode_length", _int(1), "an integer >= 1 (env steps)")
-    _check(cfg, "env.camera_id", lambda v: v is None or _is_int(v), "null or an integer camera id")
-    _check(cfg, "task.name", lambda v: isinstance(v, str) and v != "", "a task name (e.g. cup_catch or any domain_task)")
-    repeat = _check(cfg, "task.action_repeat", lambda v: v is None or _int(1)(v), "null or an integer >= 1")
+    seed = check(cfg, "seed", int_at_least(0), "an integer >= 0")
+    check(cfg, "steps", int_at_least(1), "an integer number of env steps >= 1")
+    check(cfg, "run_dir", lambda v: isinstance(v, str) and v != "", "a directory path")
+    check(cfg, "resume", lambda v: v is None or (isinstance(v, str) and v != ""), "null, last, auto, or a checkpoint path")
+    check(cfg, "env.image_size", int_at_least(16), "an integer >= 16 (pixels)")
+    check(cfg, "env.frame_stack", int_at_least(1), "an integer >= 1")
+    check(cfg, "env.episode_length", int_at_least(1), "an integer >= 1 (env steps)")
+    check(cfg, "env.camera_id", lambda v: v is None or is_int(v), "null or an integer camera id")
+    check(cfg, "task.name", lambda v: isinstance(v, str) and v != "", "a task name (e.g. cup_catch or any domain_task)")
+    repeat = check(cfg, "task.action_repeat", lambda v: v is None or int_at_least(1)(v), "null or an integer >= 1")
     if repeat is not None:
-        _check(cfg, "env.episode_length", lambda v: v >= repeat, f"an integer >= task.action_repeat ({repeat})")
-    _check(cfg, "task.critic_lr", lambda v: v is None or _pos_float(v), "null or a float > 0")
-    _check(cfg, "task.actor_lr", lambda v: v is None or _pos_float(v), "null or a float > 0")
-    _check(cfg, "replay.capacity", _int(2), "an integer >= 2 (frame slots)")
-    _check(cfg, "replay.storage", _choice("auto", "ram", "memmap", "device"), "auto, ram, memmap, device")
-    n_step = _check(cfg, "replay.n_step", _int(1), "an integer >= 1")
-    stack = int(_get(cfg, "env.frame_stack")) if _get(cfg, "agent.obs") == "pixels" else 1
-    _check(cfg, "replay.capacity", lambda v: v >= stack + n_step + 1,
-           f"an integer >= frame_stack + n_step + 1 = {stack + n_step + 1} (frame slots: one full transition)")
-    _check(cfg, "eval.every", _int(1), "an integer >= 1 (env steps)")
-    _check(cfg, "eval.episodes", _int(1), "an integer >= 1")
-    offset = _check(cfg, "eval.seed_offset", _int(0), "an integer >= 0")
-    devices = _get(cfg, "trainer.devices")
-    nodes = _get(cfg, "trainer.num_nodes")
-    ranks = (int(devices) if _is_int(devices) else 1) * (int(nodes) if _is_int(nodes) else 1)
+        check(cfg, "env.episode_length", lambda v: v >= repeat, f"an integer >= task.action_repeat ({repeat})")
+    check(cfg, "task.critic_lr", lambda v: v is None or pos_float(v), "null or a float > 0")
+    check(cfg, "task.actor_lr", lambda v: v is None or pos_float(v), "null or a float > 0")
+    check(cfg, "replay.capacity", int_at_least(2), "an integer >= 2 (frame slots)")
+    check(cfg, "replay.storage", choice("auto", "ram", "memmap", "device"), "auto, ram, memmap, device")
+    n_step = check(cfg, "replay.n_step", int_at_least(1), "an integer >= 1")
+    stack = int(get(cfg, "env.frame_stack")) if get(cfg, "agent.obs") == "pixels" else 1
+    check(cfg, "replay.capacity", lambda v: v >= stack + n_step + 1,
+          f"an integer >= frame_stack + n_step + 1 = {stack + n_step + 1} (frame slots: one full transition)")
+    check(cfg, "eval.every", int_at_least(1), "an integer >= 1 (env steps)")
+    check(cfg, "eval.episodes", int_at_least(1), "an integer >= 1")
+    offset = check(cfg, "eval.seed_offset", int_at_least(0), "an integer >= 0")
+    devices = get(cfg, "trainer.devices")
+    nodes = get(cfg, "trainer.num_nodes")
+    ranks = (int(devices) if is_int(devices) else 1) * (int(nodes) if is_int(nodes) else 1)
     top = max(int(seed) + int(offset), int(seed) + RANK_SEED_STRIDE * (ranks - 1))
     if top >= SEED_LIMIT:
         raise ConfigError(
@@ -227,108 +177,70 @@ def validate(cfg: DictConfig) -> None:
         )
     for key in ("eval.video", "allow_config_change", "trainer.deterministic", "agent.share_next_crop",
                 "logger.tensorboard", "logger.csv", "logger.progress"):
-        _check(cfg, key, _bool, "true or false")
-    _check(cfg, "logger.progress_every_s", _pos_float, "a finite number of seconds > 0")
-    _check(cfg, "checkpoint.every", _int(1), "an integer >= 1 (env steps)")
-    _check(cfg, "checkpoint.keep_last", _int(1), "an integer >= 1")
-    _check(cfg, "logger.log_every", _int(1), "an integer >= 1 (updates)")
+        check(cfg, key, boolean, "true or false")
+    check(cfg, "logger.progress_every_s", pos_float, "a finite number of seconds > 0")
+    check(cfg, "checkpoint.every", int_at_least(1), "an integer >= 1 (env steps)")
+    check(cfg, "checkpoint.keep_last", int_at_least(1), "an integer >= 1")
+    check(cfg, "logger.log_every", int_at_least(1), "an integer >= 1 (updates)")
     if OmegaConf.select(cfg, "logger.wandb", default=None) is not None:  # logger=wandb
-        _check(cfg, "logger.wandb.mode", _choice("offline", "online", "disabled"), "offline, online, disabled")
+        check(cfg, "logger.wandb.mode", choice("offline", "online", "disabled"), "offline, online, disabled")
     a = "agent."
-    _check(cfg, a + "obs", _choice("pixels", "state"), "pixels, state")
-    aug = _check(cfg, a + "augment", _choice("crop", "translate", "shift", "identity"), "crop, translate, shift, identity")
-    _check(cfg, a + "feature_tanh", _bool, "true or false")
-    _check(cfg, a + "shift_pad", _int(0), "an integer >= 0 (pixels)")
+    check(cfg, a + "obs", choice("pixels", "state"), "pixels, state")
+    aug = check(cfg, a + "augment", choice("crop", "translate", "shift", "identity"), "crop, translate, shift, identity")
+    check(cfg, a + "feature_tanh", boolean, "true or false")
+    check(cfg, a + "shift_pad", int_at_least(0), "an integer >= 0 (pixels)")
     for k in ("critic_views", "target_views"):
-        views = _check(cfg, a + k, lambda v: _is_int(v) and 1 <= v <= 8, "an integer in 1..8")
+        views = check(cfg, a + k, lambda v: is_int(v) and 1 <= v <= 8, "an integer in 1..8")
         if views > 1 and aug == "identity":
             raise ConfigError(f"agent.{k}={views} is invalid with agent.augment='identity': every view would be identical; allowed: 1, or augment=crop|translate|shift")
     for k in ("feature_dim", "num_layers", "num_filters", "hidden_dim", "batch_size", "updates_per_step"):
-        _check(cfg, a + k, _int(1), "an integer >= 1")
-    _check(cfg, a + "init_steps", _int(1), "an integer >= 1 (policy steps)")
+        check(cfg, a + k, int_at_least(1), "an integer >= 1")
+    check(cfg, a + "init_steps", int_at_least(1), "an integer >= 1 (policy steps)")
     for k in ("actor_update_freq", "target_update_freq"):
-        _check(cfg, a + k, _int(1), "an integer >= 1 (updates)")
+        check(cfg, a + k, int_at_least(1), "an integer >= 1 (updates)")
     for k in ("actor_lr", "critic_lr", "alpha_lr", "init_temperature"):
-        _check(cfg, a + k, _pos_float, "a float > 0")
+        check(cfg, a + k, pos_float, "a float > 0")
     for k in ("actor_beta", "critic_beta", "alpha_beta", "discount"):
         hi_ok = k == "discount"  # gamma = 1 is legal; an Adam beta1 of 1 is not
-        _check(cfg, a + k, lambda v, hi_ok=hi_ok: _num(v) and (0 <= v < 1 or (hi_ok and v == 1)),
-               "a float in [0, 1]" if hi_ok else "a float in [0, 1)")
+        check(cfg, a + k, lambda v, hi_ok=hi_ok: num(v) and (0 <= v < 1 or (hi_ok and v == 1)),
+              "a float in [0, 1]" if hi_ok else "a float in [0, 1)")
     for k in ("critic_tau", "encoder_tau"):
-        _check(cfg, a + k, lambda v: _num(v) and 0 < v <= 1, "a float in (0, 1]")
-    _check(cfg, a + "log_prob_correction", _choice("exact", "rad"), "exact, rad")
-    lo_std = _check(cfg, a + "log_std_min", _num, "a finite float")
-    _check(cfg, a + "log_std_max", lambda v: _num(v) and v > lo_std, f"a finite float > agent.log_std_min ({lo_std})")
-    _check(cfg, a + "image_size", lambda v: v is None or _int(16)(v), "null or an integer >= 16")
-    render = _get(cfg, a + "image_size") or _get(cfg, "env.image_size")
+        check(cfg, a + k, lambda v: num(v) and 0 < v <= 1, "a float in (0, 1]")
+    check(cfg, a + "log_prob_correction", choice("exact", "rad"), "exact, rad")
+    lo_std = check(cfg, a + "log_std_min", num, "a finite float")
+    check(cfg, a + "log_std_max", lambda v: num(v) and v > lo_std, f"a finite float > agent.log_std_min ({lo_std})")
+    check(cfg, a + "image_size", lambda v: v is None or int_at_least(16)(v), "null or an integer >= 16")
+    render = get(cfg, a + "image_size") or get(cfg, "env.image_size")
     if aug == "crop":
-        _check(cfg, a + "crop_size", lambda v: _int(8)(v) and v <= render, f"an integer in [8, {render}] (the render size)")
+        check(cfg, a + "crop_size", lambda v: int_at_least(8)(v) and v <= render, f"an integer in [8, {render}] (the render size)")
     elif aug == "translate":
-        _check(cfg, a + "crop_size", lambda v: _is_int(v) and v >= render, f"an integer >= {render} (the translate canvas)")
-    if _get(cfg, a + "obs") == "pixels":
-        seen = int(render if aug in ("identity", "shift") else _get(cfg, a + "crop_size"))
-        layers = int(_get(cfg, a + "num_layers"))
+        check(cfg, a + "crop_size", lambda v: is_int(v) and v >= render, f"an integer >= {render} (the translate canvas)")
+    if get(cfg, a + "obs") == "pixels":
+        seen = int(render if aug in ("identity", "shift") else get(cfg, a + "crop_size"))
+        layers = int(get(cfg, a + "num_layers"))
         # one stride-2 3x3 conv, then (layers - 1) valid 3x3 convs: the output must keep >= 1 pixel
         need = 2 * (2 * (layers - 1) + 1) + 1
         if (seen - 3) // 2 + 1 - 2 * (layers - 1) < 1:
             raise ConfigError(f"agent.num_layers={layers} is invalid for an encoder input of {seen} px; "
                               f"allowed: an input of at least {need} px for {layers} layers, or fewer layers")
-    aux = _check(cfg, a + "aux.name", _choice(*AUX_NAMES), ", ".join(AUX_NAMES))
-    if aux != "none" and _get(cfg, a + "obs") != "pixels":
-        raise ConfigError(f"agent.aux.name={aux!r} needs agent.obs=pixels; allowed: pixels")
-    if aux != "none":
-        _check(cfg, a + "aux.lr", _pos_float, "a finite float > 0")
-        _check(cfg, a + "aux.beta1", lambda v: _num(v) and 0 <= v < 1, "a float in [0, 1)")
-    if aux == "curl":
-        if aug == "identity":
-            raise ConfigError("agent.augment='identity' is invalid with agent.aux.name='curl': anchor and positive would be identical; allowed: crop, translate, shift")
-        _check(cfg, a + "aux.encoder_double_step", _bool, "true or false")
-    elif aux == "sac_ae":
-        _check(cfg, a + "aux.bits", lambda v: _is_int(v) and 1 <= v <= 8, "an integer in 1..8")
-        for k in ("latent_lambda", "decoder_weight_decay"):
-            _check(cfg, a + f"aux.{k}", lambda v: _num(v) and v >= 0, "a finite float >= 0")
-    elif aux == "dbc":
-        _check(cfg, a + "aux.bisim_coef", lambda v: _num(v) and v >= 0, "a finite float >= 0")
-        _check(cfg, a + "aux.transition", _choice("probabilistic", "deterministic"), "probabilistic, deterministic")
-        _check(cfg, a + "aux.hidden_dim", _int(1), "an integer >= 1")
-        _check(cfg, a + "aux.decoder_weight_decay", lambda v: _num(v) and v >= 0, "a finite float >= 0")
-        if n_step != 1:  # the bisimulation metric and the transition model are one-step quantities
-            raise ConfigError(f"replay.n_step={n_step} is invalid with agent.aux.name='dbc'; allowed: 1")
-    if aux == "s2r":
-        n = _check(cfg, a + "aux.n_views", lambda v: _is_int(v) and 1 <= v <= 4, "an integer in 1..4")
-        if aug == "identity":
-            raise ConfigError("agent.augment='identity' is invalid with agent.aux.name='s2r': every view would be identical; allowed: crop, translate, shift")
-        obj = _check(cfg, a + "aux.objective", _choice("mceb", "ceb", "mib"), "mceb, ceb, mib")
-        _check(cfg, a + "aux.predict", _choice("both", "latent", "reward"), "both, latent, reward")
-        _check(cfg, a + "aux.targets", _choice("encoder", "ema_heads"), "encoder, ema_heads")
-        if obj == "ceb" and n != 1:
-            raise ConfigError(f"agent.aux.n_views={n} is invalid for objective ceb; allowed: 1")
-        if obj in ("mceb", "mib") and n < 2:
-            raise ConfigError(f"agent.aux.n_views={n} is invalid for objective {obj}; allowed: 2..4 (ceb for 1)")
-        for k in ("latent_dim", "hidden_dim"):
-            _check(cfg, a + f"aux.{k}", _int(1), "an integer >= 1")
-        _check(cfg, a + "aux.learn_predictor_std", _bool, "true or false")
-        for k in ("start", "end"):
-            _check(cfg, a + f"aux.beta.{k}", _pos_float, "a finite float > 0")
-        _check(cfg, a + "aux.beta.length", _int(1), "an integer >= 1 (env steps)")
-        _check(cfg, a + "aux.beta.update_every", _int(1), "an integer >= 1 (env steps)")
-        per_view = _get(cfg, a + "aux.beta.per_view")
-        if per_view is not None:
-            if not OmegaConf.is_list(per_view) or len(per_view) != n:
-                raise ConfigError(f"agent.aux.beta.per_view={per_view!r} is invalid; allowed: null or a list of one {{start, end}} per view ({n})")
-            for j in range(n):
-                for k in ("start", "end"):
-                    _check(cfg, a + f"aux.beta.per_view.{j}.{k}", _pos_float, "a finite float > 0")
-    bg = _get(cfg, "setting.background")
+    names = registry.names()
+    aux = check(cfg, a + "aux.name", choice(*names), ", ".join(names))
+    if aux != registry.NONE:
+        if get(cfg, a + "obs") != "pixels":
+            raise ConfigError(f"agent.aux.name={aux!r} needs agent.obs=pixels; allowed: pixels")
+        check(cfg, a + "aux.lr", pos_float, "a finite float > 0")
+        check(cfg, a + "aux.beta1", lambda v: num(v) and 0 <= v < 1, "a float in [0, 1)")
+        registry.entry(aux).loss.check_config(cfg)  # the loss's own keys
+    bg = get(cfg, "setting.background")
     if bg is not None:
-        kind = _check(cfg, "setting.background.kind", _choice("image", "video"), "image, video")
+        kind = check(cfg, "setting.background.kind", choice("image", "video"), "image, video")
         exts = IMAGE_EXTS if kind == "image" else VIDEO_EXTS
-        if _get(cfg, a + "obs") != "pixels":
+        if get(cfg, a + "obs") != "pixels":
             raise ConfigError(f"setting={cfg.setting.name!r} needs pixel observations; agent.obs=state sees no background")
         for k in ("source_dir", "eval_source_dir"):
-            _check_media_dir(f"setting.background.{k}", _get(cfg, f"setting.background.{k}"), exts)
-    _check(cfg, "trainer.devices", lambda v: v == "auto" or _int(1)(v), "auto or an integer >= 1")
-    _check(cfg, "trainer.num_nodes", _int(1), "an integer >= 1")
-    _check(cfg, "trainer.precision", _choice("32-true", "bf16-mixed", "auto"), "32-true, bf16-mixed, auto")
-    _check(cfg, "trainer.channels_last", lambda v: v is None or isinstance(v, bool), "null, true, false")
-    _check(cfg, "trainer.threads", lambda v: v == "auto" or _int(1)(v), "auto or an integer >= 1 (torch intra-op threads)")
+            _check_media_dir(f"setting.background.{k}", get(cfg, f"setting.background.{k}"), exts)
+    check(cfg, "trainer.devices", lambda v: v == "auto" or int_at_least(1)(v), "auto or an integer >= 1")
+    check(cfg, "trainer.num_nodes", int_at_least(1), "an integer >= 1")
+    check(cfg, "trainer.precision", choice("32-true", "bf16-mixed", "auto"), "32-true, bf16-mixed, auto")
+    check(cfg, "trainer.channels_last", lambda v: v is None or isinstance(v, bool), "null, true, false")
+    check(cfg, "trainer.threads", lambda v: v == "auto" or int_at_least(1)(v), "auto or an integer >= 1 (torch intra-op threads)")

@@ -3,6 +3,10 @@
 from __future__ import annotations
 
 
+class ConfigError(ValueError):
+    """A user-facing configuration error (printed as one line, exit code 2)."""
+
+
 class ResourceError(RuntimeError):
     """A resource ran out (disk space for a checkpoint or the memmap replay): names the path,
     what was needed and what was free, and what is left intact."""

@@ -3,7 +3,7 @@
     python -m s2r_lightning.evaluate CKPT [--episodes 10] [--setting default|image|video]
         [--video] [--upscale 4] [--out DIR] [--seed-offset 200000]
 
-The agent is rebuilt from the run config stored in the checkpoint (`SACModule.load_from_checkpoint`).
+The agent is rebuilt from the run config stored in the checkpoint (`build.load_module`).
 The environment is the run's task with its frame size, stack, action repeat, camera and episode
 length; `--setting` swaps the background (the generalisation test of the paper's Sec. 5.1: train
 on default, evaluate on image / video), using the built-in *evaluation* split of the sources. Its
@@ -71,12 +71,11 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         p.error("--episodes and --upscale must be >= 1, --seed-offset >= 0")
 
     from s2r_lightning import build, rundir
-    from s2r_lightning.module import SACModule
 
     if not rundir.loadable(a.ckpt):
         print(f"error: not a checkpoint: {a.ckpt}; allowed: a checkpoint written by s2r-lightning", file=sys.stderr)
         raise SystemExit(2)
-    module = SACModule.load_from_checkpoint(a.ckpt)
+    module = build.load_module(a.ckpt)
     module.eval()
     cfg = evaluation_config(module.run_config, a.setting)
     seed = int(cfg.seed) + a.seed_offset

@@ -18,6 +18,8 @@ from lightning.fabric.utilities.rank_zero import rank_zero_only
 from lightning.pytorch.loggers import CSVLogger, TensorBoardLogger, WandbLogger
 from lightning.pytorch.loggers.csv_logs import ExperimentWriter
 
+from s2r_lightning.errors import ConfigError
+
 
 def read_vouched_rows(path: str, keep_until: int) -> tuple[list[str], list[dict[str, str]]]:
     """The header and the rows of `path` up to env step `keep_until`, stopping at the first
@@ -180,8 +182,6 @@ def wandb_logger(config: dict[str, Any], *, resuming: bool) -> RunWandbLogger:
 
     A resumed run reuses the id stored in run_dir (resume="allow"), so its curves continue; a new
     run gets a new id. Raises ConfigError when wandb is not installed (an optional extra)."""
-    from s2r_lightning.config import ConfigError
-
     try:
         import wandb
     except ImportError:

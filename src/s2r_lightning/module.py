@@ -8,20 +8,20 @@ from __future__ import annotations
 
 import copy
 import functools
-import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
-from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import lightning as L
 import numpy as np
 import torch
 from torch import nn
 
+from s2r_lightning.clock import TrainClock
 from s2r_lightning.counters import Counters
 from s2r_lightning.data.augment import eval_transform, make_views
 from s2r_lightning.data.replay import ReplayBatch
+from s2r_lightning.hyper import SACHyper
 from s2r_lightning.losses.base import AuxBatch, AuxLoss
 from s2r_lightning.losses.sac import actor_loss, alpha_loss, critic_loss, soft_td_target
 from s2r_lightning.metrics_log import MetricAccumulator, NonFiniteLossError
@@ -30,36 +30,23 @@ from s2r_lightning.nets.critic import Critic
 from s2r_lightning.nets.encoder import IdentityEncoder, PixelEncoder, set_encoder_precision
 from s2r_lightning.precision import PRECISIONS
 
+Metrics = dict[str, torch.Tensor]
 
-@dataclass(frozen=True)
-class SACHyper:
-    """SAC hyperparameters (defaults: RAD's, see shared/reference/hyperparameters.md)."""
 
-    feature_dim: int = 50
-    hidden_dim: int = 1024
-    num_layers: int = 4
-    num_filters: int = 32
-    discount: float = 0.99
-    init_temperature: float = 0.1
-    actor_lr: float = 1e-3
-    actor_beta: float = 0.9
-    critic_lr: float = 1e-3
-    critic_beta: float = 0.9
-    alpha_lr: float = 1e-4
-    alpha_beta: float = 0.5
-    aux_lr: float = 1e-3
-    aux_beta: float = 0.9
-    actor_update_freq: int = 2
-    log_std_min: float = -10.0
-    log_std_max: float = 2.0
-    augment: str = "crop"  # crop | translate | shift | identity
-    crop_size: int = 84  # size the encoder sees (crop output, the translate canvas, the shift frame)
-    share_next_crop: bool = False
-    shift_pad: int = 4  # shift (DrQ): edge-replicated pad before the random crop back
-    log_prob_correction: str = "exact"  # exact | rad (RAD's capped tanh correction, an ablation)
-    feature_tanh: bool = False  # tanh on the encoder's LayerNorm output (SAC-AE, DrQ)
-    critic_views: int = 1  # DrQ's M: critic loss averaged over this many augmented views of s
-    target_views: int = 1  # DrQ's K: TD target averaged over this many augmented views of s'
+class Optimizers(NamedTuple):
+    """configure_optimizers' list by role: the critic's (with the encoder), the actor's, the
+    temperature's, the aux loss's (None without one) and the aux's extra encoder optimisers."""
+
+    critic: Any
+    actor: Any
+    alpha: Any
+    aux: Any | None
+    extra_encoder: list[Any]
+
+    @classmethod
+    def of(cls, opts: list[Any]) -> Optimizers:
+        critic, actor, alpha, *aux = opts
+        return cls(critic, actor, alpha, aux[0] if aux else None, aux[1:])
 
 
 def _tile(x: torch.Tensor, n: int) -> torch.Tensor:
@@ -145,13 +132,17 @@ class SACModule(L.LightningModule):
         self.obs_shape, self.action_dim = tuple(int(d) for d in obs_shape), int(action_dim)
         self.log_every = log_every
         self.metrics = MetricAccumulator()
+        self.clock = TrainClock()
         self._standalone_opts: list[torch.optim.Optimizer] | None = None
-        self._last_flush: tuple[float, int, int] | None = None  # (time, env steps, updates)
-        self._elapsed_base = 0.0  # training wall seconds of earlier segments (from the checkpoint)
-        self._segment_start: float | None = None  # perf_counter() when this process's fit began
         self.stop_requested = False  # set by GracefulStop (SIGINT / SIGTERM)
         #: the resolved run config, stored in checkpoints so a resume can say what changed
         self.run_config: dict[str, Any] | None = None
+        #: an observer of every loss an update steps on: on_loss(name, loss), called after the
+        #: non-finite watch and before the backward (tests; precision.update_gradients)
+        self.on_loss: Callable[[str, torch.Tensor], None] | None = None
+        #: False: an update computes its losses (and calls on_loss) but neither backpropagates
+        #: nor steps them: the weights and optimiser state stay as they are
+        self.apply_steps = True
 
     # ----------------------------------------------------------------------------- optimisers
     def configure_optimizers(self) -> list[torch.optim.Optimizer]:
@@ -176,9 +167,9 @@ class SACModule(L.LightningModule):
                 else:
                     groups.append({"params": enc})
             opts.append(adam(groups, lr=hp.aux_lr, betas=(hp.aux_beta, 0.999)))
-            if getattr(self.aux, "encoder_double_step", False):
-                # CURL's original code (issues #20, #28): a second Adam (default betas) over the
-                # encoder steps on the same gradient, so the encoder moves twice per aux update.
+            # CURL's original code: a second Adam (default betas) over the encoder steps on the
+            # same gradient, so the encoder moves twice per aux update.
+            for _ in range(self.aux.extra_encoder_steps):
                 opts.append(adam(self.critic.encoder.parameters(), lr=hp.aux_lr))
         return opts
 
@@ -228,79 +219,99 @@ class SACModule(L.LightningModule):
             self.flush_metrics()
         return metrics
 
-    def update(self, batch: ReplayBatch) -> dict[str, torch.Tensor]:
+    def update(self, batch: ReplayBatch) -> Metrics:
         """One update (Algorithm 1, lines 8-13): views, critic, actor + alpha, aux.
 
         batch.obs / next_obs: uint8 (B, S*C, H, W) (or float (B, D) for state), action (B, A),
         reward / not_done / discount (B, 1). Views: (V, B, S*C, crop, crop); view 0 feeds the RL
         losses. Returns detached scalar metrics (no host sync).
         """
-        critic_opt, actor_opt, alpha_opt, *aux_opt = self._optimizers()
-        hp = self.hp
-        if self.pixels:
-            views, next_views = make_views(
-                batch.obs, batch.next_obs, n_views=self.n_views, kind=hp.augment,
-                size=hp.crop_size, share_next=hp.share_next_crop, pad=hp.shift_pad,
-            )
-        else:
-            views, next_views = batch.obs.unsqueeze(0), batch.next_obs.unsqueeze(0)
-        obs = views[0]
-        b, k, m = obs.shape[0], hp.target_views, hp.critic_views
+        opt = Optimizers.of(self._optimizers())
+        views, next_views = self._views(batch)
+        target, target_next_feat = self._td_target(batch, next_views)
+        metrics = self._critic_step(opt, batch, views, target)
+        aux_first = self.aux is not None and self.aux.steps_before_actor  # DBC's order
+        if aux_first:
+            metrics.update(self._aux_step(opt, batch, views, next_views, target_next_feat))
+        if self.counters.updates % self.hp.actor_update_freq == 0:
+            metrics.update(self._actor_step(opt, views[0]))
+        if self.aux is not None and not aux_first:
+            metrics.update(self._aux_step(opt, batch, views, next_views, target_next_feat))
+        self.counters.updates += 1
+        return metrics
 
-        # --- critic (the only RL loss that trains the encoder) -----------------------------
-        # K views of s' (DrQ; 1 otherwise) go through the target path as one (K*B) batch, view-major.
+    def _views(self, batch: ReplayBatch) -> tuple[torch.Tensor, torch.Tensor]:
+        """(views, next_views), each (V, B, S*C, crop, crop): n_views augmented views of obs and
+        next_obs (state: the observations themselves, V = 1)."""
+        if not self.pixels:
+            return batch.obs.unsqueeze(0), batch.next_obs.unsqueeze(0)
+        hp = self.hp
+        return make_views(
+            batch.obs, batch.next_obs, n_views=self.n_views, kind=hp.augment,
+            size=hp.crop_size, share_next=hp.share_next_crop, pad=hp.shift_pad,
+        )
+
+    @torch.no_grad()  # the TD target is a label: nothing may learn from computing it
+    def _td_target(self, batch: ReplayBatch, next_views: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(target (B, 1), the target encoder's features (B, F) of next_views[0], for the aux).
+
+        K views of s' (DrQ; 1 otherwise) go through the target path as one (K*B) batch,
+        view-major; the target is averaged over them (DrQ)."""
+        k, b = self.hp.target_views, batch.obs.shape[0]
         next_obs = next_views[:k].flatten(0, 1)
-        with torch.no_grad():  # the TD target is a label: nothing may learn from computing it
-            next_h = self.critic.encoder.convs(next_obs)
-            _, next_action, next_log_pi, _ = self.actor(self.actor_encoder.head(next_h))
-            target_feat = self.critic_target.encoder(next_obs)
-            tq1, tq2 = self.critic_target.q(target_feat, next_action)
-            target = soft_td_target(
-                reward=_tile(batch.reward, k), not_done=_tile(batch.not_done, k),
-                discount=_tile(batch.discount, k), target_q1=tq1, target_q2=tq2,
-                next_log_pi=next_log_pi, alpha=self.alpha,
-            )
-            target = target.view(k, b, 1).mean(0)  # DrQ: the target averaged over K views of s'
-            target_next_feat = target_feat[:b]  # view 0's, for the aux loss
-        # M views of s (DrQ; 1 otherwise): the mean squared error over the (M*B) rows is the
-        # critic loss averaged over the M views.
+        next_h = self.critic.encoder.convs(next_obs)
+        _, next_action, next_log_pi, _ = self.actor(self.actor_encoder.head(next_h))
+        target_feat = self.critic_target.encoder(next_obs)
+        tq1, tq2 = self.critic_target.q(target_feat, next_action)
+        target = soft_td_target(
+            reward=_tile(batch.reward, k), not_done=_tile(batch.not_done, k),
+            discount=_tile(batch.discount, k), target_q1=tq1, target_q2=tq2,
+            next_log_pi=next_log_pi, alpha=self.alpha,
+        )
+        return target.view(k, b, 1).mean(0), target_feat[:b]
+
+    def _critic_step(self, opt: Optimizers, batch: ReplayBatch, views: torch.Tensor, target: torch.Tensor) -> Metrics:
+        """The critic loss, the only RL loss that trains the encoder. M views of s (DrQ; 1
+        otherwise): the mean squared error over the (M*B) rows is the loss averaged over them."""
+        m = self.hp.critic_views
         q1, q2 = self.critic(views[:m].flatten(0, 1), _tile(batch.action, m))
         loss, metrics = critic_loss(q1, q2, _tile(target, m))
-        enc_norm = self._step(critic_opt, loss, "critic_loss", norm_of=self.critic.encoder)
+        enc_norm = self._step(opt.critic, loss, "critic_loss", norm_of=self.critic.encoder)
         if enc_norm is not None:
             metrics["train/encoder_grad_norm"] = enc_norm
+        return metrics
 
-        # --- actor and temperature, every actor_update_freq updates ------------------------
-        if self.counters.updates % hp.actor_update_freq == 0:
-            with torch.no_grad():  # the actor loss must not train the shared encoder (RAD, SAC-AE)
-                h = self.critic.encoder.convs(obs)
-                critic_feat = self.critic.encoder.head(h)
-            _, pi, log_pi, log_std = self.actor(self.actor_encoder.head(h))
-            with frozen(self.critic.q):  # dQ/da only: the actor step must not move the critic
-                aq1, aq2 = self.critic.q(critic_feat, pi)
-            a_loss, a_metrics = actor_loss(log_pi, aq1, aq2, self.alpha)
-            self._step(actor_opt, a_loss, "actor_loss")
-            t_loss, t_metrics = alpha_loss(self.log_alpha, log_pi, self.target_entropy)
-            self._step(alpha_opt, t_loss, "alpha_loss")
-            metrics.update(a_metrics)
-            metrics.update(t_metrics)
-            metrics["train/log_std"] = log_std.detach().mean()
+    def _actor_step(self, opt: Optimizers, obs: torch.Tensor) -> Metrics:
+        """The actor loss on view 0 through the critic's Q (frozen), then the temperature."""
+        with torch.no_grad():  # the actor loss must not train the shared encoder (RAD, SAC-AE)
+            h = self.critic.encoder.convs(obs)
+            critic_feat = self.critic.encoder.head(h)
+        _, pi, log_pi, log_std = self.actor(self.actor_encoder.head(h))
+        with frozen(self.critic.q):  # dQ/da only: the actor step must not move the critic
+            aq1, aq2 = self.critic.q(critic_feat, pi)
+        a_loss, metrics = actor_loss(log_pi, aq1, aq2, self.alpha)
+        self._step(opt.actor, a_loss, "actor_loss")
+        t_loss, t_metrics = alpha_loss(self.log_alpha, log_pi, self.target_entropy)
+        self._step(opt.alpha, t_loss, "alpha_loss")
+        metrics.update(t_metrics)
+        metrics["train/log_std"] = log_std.detach().mean()  # a logged value, outside the graph
+        return metrics
 
-        # --- auxiliary representation loss (S2R MCEB, ...) with its own optimiser ---------
-        if self.aux is not None:
-            aux_batch = AuxBatch(
-                views=views, next_views=next_views, action=batch.action, reward=batch.reward,
-                not_done=batch.not_done, target_next_feat=target_next_feat,
-            )
-            x_loss, x_metrics = self.aux(aux_batch, self.critic.encoder, self.critic_target.encoder)
-            aux_norm = self._step(aux_opt[0], x_loss, "aux_loss", norm_of=self.critic.encoder)
-            for extra in aux_opt[1:]:  # CURL's original double encoder step: the same gradient again
-                extra.step()
-            metrics.update(x_metrics)
-            if aux_norm is not None:
-                metrics["train/aux_encoder_grad_norm"] = aux_norm
-
-        self.counters.updates += 1
+    def _aux_step(
+        self, opt: Optimizers, batch: ReplayBatch, views: torch.Tensor, next_views: torch.Tensor,
+        target_next_feat: torch.Tensor,
+    ) -> Metrics:
+        """The auxiliary representation loss (S2R's MCEB, ...) with its own optimiser: its
+        targets come from the critic's target encoder."""
+        assert self.aux is not None and opt.aux is not None
+        aux_batch = AuxBatch(
+            views=views, next_views=next_views, action=batch.action, reward=batch.reward,
+            not_done=batch.not_done, target_next_feat=target_next_feat,
+        )
+        loss, metrics = self.aux(aux_batch, self.critic.encoder, self.critic_target.encoder)
+        norm = self._step(opt.aux, loss, "aux_loss", norm_of=self.critic.encoder, extra=opt.extra_encoder)
+        if norm is not None:
+            metrics["train/aux_encoder_grad_norm"] = norm
         return metrics
 
     def _optimizers(self) -> list[Any]:
@@ -318,12 +329,20 @@ class SACModule(L.LightningModule):
         else:
             loss.backward()
 
-    def _step(self, opt: Any, loss: torch.Tensor, name: str, norm_of: nn.Module | None = None) -> torch.Tensor | None:
+    def _step(
+        self, opt: Any, loss: torch.Tensor, name: str, norm_of: nn.Module | None = None,
+        extra: Sequence[Any] = (),
+    ) -> torch.Tensor | None:
         """zero_grad -> backward -> step, and remember (on the device) if the loss went non-finite.
 
         norm_of: a module whose gradient L2 norm from this loss is returned (a device scalar, no
-        sync; None when it has no gradient, e.g. State SAC's identity encoder)."""
+        sync; None when it has no gradient, e.g. State SAC's identity encoder). extra: optimisers
+        that step again on the same gradients after `opt` (CURL's double encoder step)."""
         self.metrics.watch(name, loss, env_step=self.counters.total_env_steps)
+        if self.on_loss is not None:
+            self.on_loss(name, loss)
+        if not self.apply_steps:
+            return None
         opt.zero_grad(set_to_none=True)
         self._backward(loss)
         norm = None
@@ -332,17 +351,17 @@ class SACModule(L.LightningModule):
             if grads:
                 norm = torch.linalg.vector_norm(torch.stack(torch._foreach_norm(grads)))
         opt.step()
+        for again in extra:
+            again.step()
         return norm
 
     # ----------------------------------------------------------------------------- logging
     def on_train_start(self) -> None:
-        self._segment_start = time.perf_counter()
+        self.clock.start_segment()
 
     def elapsed_s(self) -> float:
-        """Wall seconds of training so far, over every segment of a resumed run (time between a
-        segment's last checkpoint and its interruption is not counted: it was redone)."""
-        now = time.perf_counter()
-        return self._elapsed_base + (now - self._segment_start if self._segment_start is not None else 0.0)
+        """Wall seconds of training so far, over every segment of a resumed run."""
+        return self.clock.elapsed_s()
 
     def flush_metrics(self) -> None:
         """Write the averaged metrics since the last flush (one host sync) and check finiteness."""
@@ -350,14 +369,7 @@ class SACModule(L.LightningModule):
         if row is None:
             return
         env_step = self.counters.total_env_steps
-        now = time.perf_counter()
-        if self._last_flush is not None:
-            t0, steps0, updates0 = self._last_flush
-            dt = max(now - t0, 1e-9)
-            row["perf/env_steps_per_s"] = (env_step - steps0) / dt
-            row["perf/updates_per_s"] = (self.counters.updates - updates0) / dt
-        self._last_flush = (now, env_step, self.counters.updates)
-        row["perf/elapsed_s"] = self.elapsed_s()
+        row.update(self.clock.perf_row(env_step, self.counters.updates))
         row["env_step"] = float(env_step)
         row["updates"] = float(self.counters.updates)
         for logger in self.loggers:
@@ -375,55 +387,18 @@ class SACModule(L.LightningModule):
         checkpoint["elapsed_s"] = self.elapsed_s()
         checkpoint["module_shapes"] = {"obs_shape": list(self.obs_shape), "action_dim": self.action_dim}
 
-    @torch.no_grad()
-    def assert_ranks_in_sync(self) -> None:
-        """DDP: every rank must hold the same parameters, targets and temperature."""
-        flat = torch.cat([t.detach().float().flatten() for t in self.state_dict().values() if t.is_floating_point()])
-        probe = torch.stack([flat.sum(), flat.square().sum(), flat[::97].sum()])
-        if not torch.distributed.is_available() or not torch.distributed.is_initialized():
-            return
-        parts = [torch.zeros_like(probe) for _ in range(torch.distributed.get_world_size())]
-        torch.distributed.all_gather(parts, probe)
-        gathered = torch.stack(parts)  # (world, 3)
-        if not torch.equal(gathered.min(0).values, gathered.max(0).values):
-            raise RuntimeError(f"DDP ranks diverged at env step {self.counters.total_env_steps}: {gathered.tolist()}")
-
     @classmethod
-    def load_from_checkpoint(  # type: ignore[override]
-        cls, checkpoint_path: str | Any, map_location: Any = "cpu", **overrides: Any
-    ) -> SACModule:
-        """The agent saved in `checkpoint_path`, rebuilt from the run config stored in it (networks,
-        temperature, aux loss, counters; no optimiser, env or buffer). `overrides` are SACModule
-        keyword arguments (e.g. precision="bf16-mixed")."""
-        from omegaconf import OmegaConf
-
-        from s2r_lightning import build
-
-        ckpt = torch.load(checkpoint_path, map_location=map_location, weights_only=False, mmap=True)
-        if not isinstance(ckpt, dict) or "run_config" not in ckpt or "module_shapes" not in ckpt:
-            raise ValueError(f"not a checkpoint of this project (or one from before module_shapes): {checkpoint_path}")
-        cfg = OmegaConf.create(ckpt["run_config"])
-        shapes = ckpt["module_shapes"]
-        action_dim = int(shapes["action_dim"])
-        kwargs: dict[str, Any] = {
-            "obs_shape": tuple(shapes["obs_shape"]), "action_dim": action_dim, "hp": build.hyper(cfg),
-            "aux": build.aux_loss(cfg, feature_dim=int(cfg.agent.feature_dim), action_dim=action_dim,
-                                  obs_shape=tuple(shapes["obs_shape"])),
-            "log_every": int(cfg.logger.log_every),
-        }
-        kwargs.update(overrides)
-        module = cls(**kwargs)
-        module.load_state_dict(ckpt["state_dict"])
-        module.on_load_checkpoint(ckpt)
-        module.run_config = ckpt["run_config"]
-        return module
+    def load_from_checkpoint(cls, *args: Any, **kwargs: Any) -> SACModule:  # type: ignore[override]
+        """Not Lightning's: the agent is rebuilt from the run config stored in the checkpoint,
+        which is the config layer's job (s2r_lightning.build.load_module(path, **overrides))."""
+        raise NotImplementedError("SACModule.load_from_checkpoint: use s2r_lightning.build.load_module(path)")
 
     def on_load_checkpoint(self, checkpoint: dict[str, Any]) -> None:
         if "counters" in checkpoint:
             self.counters.load_state_dict(checkpoint["counters"])
         if "metric_sums" in checkpoint:
             self.metrics.load_state_dict(checkpoint["metric_sums"], self.device)
-        self._elapsed_base = float(checkpoint.get("elapsed_s", 0.0))
+        self.clock.base_s = float(checkpoint.get("elapsed_s", 0.0))
 
 
 __all__ = ["SACHyper", "SACModule", "NonFiniteLossError", "frozen"]

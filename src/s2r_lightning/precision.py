@@ -73,32 +73,35 @@ def update_gradients(module: Any, batch: Any, *, seed: int) -> dict[str, torch.T
     Returns {"<loss>/<group>": flat fp32 gradient} for every loss of the update (critic_loss,
     actor_loss, alpha_loss, aux_loss) and every parameter group it reaches. Crops and policy
     noise are drawn after `torch.manual_seed(seed)`, so two modules built alike (one per
-    precision) see the same views and noise. The module's parameters and counters are restored.
+    precision) see the same views and noise. The module's parameters, counters and metric state
+    are as before.
     """
     names = {id(p): n for n, p in module.named_parameters()}
     grads: dict[str, torch.Tensor] = {}
 
-    def capture(_opt: Any, loss: torch.Tensor, name: str, norm_of: Any = None) -> None:
+    def capture(name: str, loss: torch.Tensor) -> None:
         module.zero_grad(set_to_none=True)
         loss.backward()
         parts: dict[str, list[torch.Tensor]] = {}
         for p in module.parameters():
             group = _group(names[id(p)])
             if group is not None and p.grad is not None:
+                # a copy in fp32: the gradients are cleared below and compared across precisions
                 parts.setdefault(group, []).append(p.grad.detach().float().flatten())
         for group, gs in parts.items():
             grads[f"{name}/{group}"] = torch.cat(gs)
         module.zero_grad(set_to_none=True)
 
-    updates = module.counters.updates
-    original = module._step
-    module._step = capture
+    updates, watched = module.counters.updates, module.metrics.state_dict()
+    observer, apply_steps = module.on_loss, module.apply_steps
+    module.on_loss, module.apply_steps = capture, False  # every loss seen, none stepped
     try:
         torch.manual_seed(seed)
         module.update(batch)
     finally:
-        module._step = original
+        module.on_loss, module.apply_steps = observer, apply_steps
         module.counters.updates = updates
+        module.metrics.load_state_dict(watched, module.device)  # the probe's losses are not the run's
     return grads
 
 

@@ -2,14 +2,16 @@
 of the wrong type (`seed=abc`, `steps=1.5`, `trainer.deterministic=maybe`) or an unknown key fails
 while the config is composed, for a run and for `--cfg job` alike.
 
-The dataclasses only fix types and the set of keys; defaults are the YAML files' (conf/ stays the
-commented source of truth) and value ranges are `config.validate`'s. Registered with Hydra's
+The dataclasses only fix types and the set of keys: their values are MISSING (or null / empty
+where a key is optional), because the YAML files are the one place a default lives (conf/ stays
+the commented source of truth); value ranges are `config.validate`'s. Registered with Hydra's
 ConfigStore on import (s2r_lightning.config imports this module):
 
 * `train_schema`: the whole config, first in conf/train.yaml's defaults list;
-* `aux_<name>_schema`: the keys of one auxiliary loss, pulled in by the agent files that use it
-  (conf/agent/s2r.yaml: `- /aux_s2r_schema@aux`). `agent.aux` itself is an open mapping with
-  `name`: an agent file without an aux schema still composes, its extra keys untyped.
+* `aux_<name>_schema`: the keys of one auxiliary loss (the schema its module registers with
+  losses.registry), pulled in by the agent files that use it (conf/agent/s2r.yaml:
+  `- /aux_s2r_schema@aux`). `agent.aux` itself is an open mapping with `name`: an agent file
+  without an aux schema still composes, its extra keys untyped.
 """
 
 from __future__ import annotations
@@ -32,120 +34,61 @@ from omegaconf.errors import (
     ValidationError,
 )
 
+from s2r_lightning.errors import ConfigError
+from s2r_lightning.losses import registry
+
 
 @dataclass
 class TaskSchema:
     name: str = MISSING
+    # null = not set (the domain's action repeat, the agent's learning rates): every task file
+    # but generic.yaml sets them
     action_repeat: int | None = None
     critic_lr: float | None = None
     actor_lr: float | None = None
 
 
 @dataclass
-class BetaViewSchema:
-    start: float = MISSING
-    end: float = MISSING
-
-
-@dataclass
-class BetaSchema:
-    start: float = 1.0e-4
-    end: float = 1.0e-2
-    length: int = 100000
-    per_view: list[BetaViewSchema] | None = None
-    update_every: int = 1000
-
-
-@dataclass
-class S2RAuxSchema:
-    name: str = "s2r"
-    n_views: int = 2
-    objective: str = "mceb"
-    predict: str = "both"
-    latent_dim: int = 50
-    hidden_dim: int = 256
-    targets: str = "encoder"
-    learn_predictor_std: bool = False
-    lr: float = 1.0e-3
-    beta1: float = 0.9
-    beta: BetaSchema = field(default_factory=BetaSchema)
-
-
-@dataclass
-class CurlAuxSchema:
-    name: str = "curl"
-    lr: float = 1.0e-3
-    beta1: float = 0.9
-    encoder_double_step: bool = False
-
-
-@dataclass
-class SacAeAuxSchema:
-    name: str = "sac_ae"
-    lr: float = 1.0e-3
-    beta1: float = 0.9
-    bits: int = 5
-    latent_lambda: float = 1.0e-6
-    decoder_weight_decay: float = 1.0e-7
-
-
-@dataclass
-class DbcAuxSchema:
-    name: str = "dbc"
-    lr: float = 1.0e-3
-    beta1: float = 0.9
-    bisim_coef: float = 0.5
-    transition: str = "probabilistic"
-    hidden_dim: int = 512
-    decoder_weight_decay: float = 1.0e-7
-
-
-#: aux.name -> the schema its agent files pull in (ConfigStore name aux_<name>_schema)
-AUX_SCHEMAS: dict[str, type] = {"s2r": S2RAuxSchema, "curl": CurlAuxSchema, "sac_ae": SacAeAuxSchema,
-                                "dbc": DbcAuxSchema}
-
-
-@dataclass
 class AgentSchema:
     name: str = MISSING
-    obs: str = "pixels"
-    feature_dim: int = 50
-    num_layers: int = 4
-    num_filters: int = 32
-    hidden_dim: int = 1024
-    log_std_min: float = -10.0
-    log_std_max: float = 2.0
-    log_prob_correction: str = "exact"
-    augment: str = "crop"
-    crop_size: int = 84
-    share_next_crop: bool = False
-    shift_pad: int = 4
-    feature_tanh: bool = False
-    critic_views: int = 1
-    target_views: int = 1
-    image_size: int | None = None
-    discount: float = 0.99
-    init_temperature: float = 0.1
-    actor_lr: float = 1.0e-3
-    actor_beta: float = 0.9
-    critic_lr: float = 1.0e-3
-    critic_beta: float = 0.9
-    alpha_lr: float = 1.0e-4
-    alpha_beta: float = 0.5
-    actor_update_freq: int = 2
-    critic_tau: float = 0.01
-    encoder_tau: float = 0.05
-    target_update_freq: int = 2
-    batch_size: int = 128
-    init_steps: int = 1000
-    updates_per_step: int = 1
+    obs: str = MISSING
+    feature_dim: int = MISSING
+    num_layers: int = MISSING
+    num_filters: int = MISSING
+    hidden_dim: int = MISSING
+    log_std_min: float = MISSING
+    log_std_max: float = MISSING
+    log_prob_correction: str = MISSING
+    augment: str = MISSING
+    crop_size: int = MISSING
+    share_next_crop: bool = MISSING
+    shift_pad: int = MISSING
+    feature_tanh: bool = MISSING
+    critic_views: int = MISSING
+    target_views: int = MISSING
+    image_size: int | None = MISSING
+    discount: float = MISSING
+    init_temperature: float = MISSING
+    actor_lr: float = MISSING
+    actor_beta: float = MISSING
+    critic_lr: float = MISSING
+    critic_beta: float = MISSING
+    alpha_lr: float = MISSING
+    alpha_beta: float = MISSING
+    actor_update_freq: int = MISSING
+    critic_tau: float = MISSING
+    encoder_tau: float = MISSING
+    target_update_freq: int = MISSING
+    batch_size: int = MISSING
+    init_steps: int = MISSING
+    updates_per_step: int = MISSING
     # open: typed (and closed) by the aux_<name>_schema an agent file merges in, else any keys
-    aux: dict[str, Any] = field(default_factory=lambda: {"name": "none"})
+    aux: dict[str, Any] = field(default_factory=dict)
 
 
 @dataclass
 class SettingSchema:
-    name: str = "default"
+    name: str = MISSING
     # null, or setting/image.yaml's and video.yaml's {kind, source_dir, eval_source_dir} (checked
     # by config.validate). Untyped: a typed `X | None` null node takes no key below it in OmegaConf
     # (`setting.background.kind=image` with setting=default: an AssertionError, not a key error),
@@ -155,55 +98,55 @@ class SettingSchema:
 
 @dataclass
 class TrainerSchema:
-    accelerator: str = "auto"
-    devices: Any = 1  # auto | an integer (OmegaConf 2.3 has no Union): config.validate checks it
-    num_nodes: int = 1
-    strategy: str = "auto"
-    precision: str = "32-true"
-    channels_last: bool | None = None
-    deterministic: bool = False
-    threads: Any = "auto"  # auto | an integer (OmegaConf 2.3 has no Union): config.validate checks it
+    accelerator: str = MISSING
+    devices: Any = MISSING  # auto | an integer (OmegaConf 2.3 has no Union): config.validate checks it
+    num_nodes: int = MISSING
+    strategy: str = MISSING
+    precision: str = MISSING
+    channels_last: bool | None = MISSING
+    deterministic: bool = MISSING
+    threads: Any = MISSING  # auto | an integer (OmegaConf 2.3 has no Union): config.validate checks it
 
 
 @dataclass
 class LoggerSchema:
-    tensorboard: bool = True
-    csv: bool = True
-    log_every: int = 100
-    progress: bool = True
-    progress_every_s: float = 5.0
-    # a logger file's optional wandb block (logger/wandb.yaml: its own keys). Any, not
-    # `dict[str, Any] | None`, for the same reason as setting.background.
+    tensorboard: bool = MISSING
+    csv: bool = MISSING
+    log_every: int = MISSING
+    progress: bool = MISSING
+    progress_every_s: float = MISSING
+    # a logger file's optional wandb block (logger/wandb.yaml: its own keys); null = no W&B. Any,
+    # not `dict[str, Any] | None`, for the same reason as setting.background.
     wandb: Any = None
 
 
 @dataclass
 class EnvSchema:
-    image_size: int = 100
-    frame_stack: int = 3
-    episode_length: int = 1000
-    camera_id: int | None = None
+    image_size: int = MISSING
+    frame_stack: int = MISSING
+    episode_length: int = MISSING
+    camera_id: int | None = MISSING
 
 
 @dataclass
 class ReplaySchema:
-    capacity: int = 100000
-    storage: str = "auto"
-    n_step: int = 1
+    capacity: int = MISSING
+    storage: str = MISSING
+    n_step: int = MISSING
 
 
 @dataclass
 class EvalSchema:
-    every: int = 10000
-    episodes: int = 10
-    seed_offset: int = 100000
-    video: bool = True
+    every: int = MISSING
+    episodes: int = MISSING
+    seed_offset: int = MISSING
+    video: bool = MISSING
 
 
 @dataclass
 class CheckpointSchema:
-    every: int = 20000
-    keep_last: int = 3
+    every: int = MISSING
+    keep_last: int = MISSING
 
 
 @dataclass
@@ -214,11 +157,11 @@ class TrainSchema:
     setting: SettingSchema = field(default_factory=SettingSchema)
     trainer: TrainerSchema = field(default_factory=TrainerSchema)
     logger: LoggerSchema = field(default_factory=LoggerSchema)
-    seed: int = 1
-    steps: int = 100000
-    run_dir: str = "runs/${task.name}/${agent.name}/${setting.name}/seed_${seed}${s2r_sweep_suffix:}"
-    resume: str | None = None
-    allow_config_change: bool = False
+    seed: int = MISSING
+    steps: int = MISSING
+    run_dir: str = MISSING
+    resume: str | None = MISSING
+    allow_config_change: bool = MISSING
     env: EnvSchema = field(default_factory=EnvSchema)
     replay: ReplaySchema = field(default_factory=ReplaySchema)
     eval: EvalSchema = field(default_factory=EvalSchema)
@@ -238,7 +181,7 @@ def register() -> None:
     """Put the schemas into Hydra's ConfigStore (idempotent): before any composition."""
     cs = ConfigStore.instance()
     cs.store(name=TRAIN_SCHEMA, node=TrainSchema)
-    for aux, node in AUX_SCHEMAS.items():
+    for aux, node in registry.schemas().items():
         cs.store(name=aux_schema_name(aux), node=node)
 
 
@@ -270,7 +213,7 @@ def _lookup(node: Any, parts: list[str]) -> Any:
     for i, part in enumerate(parts):
         if node is AgentSchema and part == "aux" and i + 1 < len(parts):
             # through the aux schemas that have the key, where they agree on its type
-            found = {repr(t): t for t in (_lookup(s, parts[i + 1:]) for s in AUX_SCHEMAS.values()) if t is not None}
+            found = {repr(t): t for t in (_lookup(s, parts[i + 1:]) for s in registry.schemas().values()) if t is not None}
             return next(iter(found.values())) if len(found) == 1 else None
         if not _is_schema(node) or part not in _hints(node):
             return None
@@ -337,8 +280,6 @@ def check_override(arg: str) -> str:
             out.append(part)
         elif base is bool:
             if not _TRUE_FALSE.fullmatch(p):
-                from s2r_lightning.config import ConfigError
-
                 raise ConfigError(f"{key}={p if _FLOAT.fullmatch(p) else repr(p)} is invalid; allowed: {describe(tp)}")
             out.append(part)
         elif _FLOAT.fullmatch(p) and not re.fullmatch(r"[+-]?\d+", p) and float(p).is_integer():
@@ -375,8 +316,6 @@ def _did_you_mean(cause: OmegaConfBaseException, full_key: str) -> str:
 def composition_error(err: BaseException) -> Exception | None:
     """The one-line ConfigError for a Hydra composition error caused by the schema (a value of
     the wrong type, an unknown key), or None for anything else."""
-    from s2r_lightning.config import ConfigError
-
     cause = _omegaconf_cause(err)
     if cause is None or isinstance(cause, MissingMandatoryValue):
         return None

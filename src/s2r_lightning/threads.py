@@ -5,7 +5,8 @@ each other: two runs with default threads on 2 cores each ran ~3x slower than al
 thread each ~1.8x. `trainer.threads=auto` therefore takes the cores this process may run on (its
 CPU affinity, which `taskset`, SLURM and containers narrow) divided by the jobs that share them.
 A launcher that starts several jobs on one machine says how many share through the environment
-variable `S2R_JOBS_SHARING_CPUS` (the campaign and `make sweep LAUNCHER=local` set it).
+variable `S2R_JOBS_SHARING_CPUS` (the campaign sets it); `make sweep LAUNCHER=local` passes
+`trainer.threads` from the launcher's `cpus_per_task` instead.
 """
 
 from __future__ import annotations

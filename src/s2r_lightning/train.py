@@ -17,25 +17,31 @@ import lightning as L
 import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
-from s2r_lightning import build, rundir, threads
+from s2r_lightning import build, precision, rundir, threads
 from s2r_lightning.callbacks import (
     EnvStepCheckpoint,
     EnvStepProgress,
     Evaluation,
     GracefulStop,
-    TargetEMA,
     TrainEpisodeLogger,
 )
 from s2r_lightning.callbacks.checkpoint import RunDirCheckpointIO
 from s2r_lightning.callbacks.graceful_stop import EarlySignals
-from s2r_lightning.config import CONF_DIR, ConfigError, preprocess_argv, validate
+from s2r_lightning.config import (
+    CONF_DIR,
+    ConfigError,
+    help_text,
+    preprocess_argv,
+    validate,
+    without_internal_options,
+)
 from s2r_lightning.counters import Counters
 from s2r_lightning.cpu_alloc import keep_freed_memory
 from s2r_lightning.data.datamodule import EnvDataModule, StreamConfig
 from s2r_lightning.envs.rendering import GLBackendError
 from s2r_lightning.errors import ResourceError
 from s2r_lightning.metrics_log import NonFiniteLossError
-from s2r_lightning.module import SACModule
+from s2r_lightning.schema import composition_error
 
 #: run-directory locks held by this process (released by the kernel when it exits)
 _LOCKS: list[rundir.RunDirLock] = []
@@ -148,8 +154,6 @@ def _cpu_ranks(t: DictConfig) -> int:
 
 def resolved_precision(cfg: DictConfig) -> str:
     """trainer.precision (`32-true` | `bf16-mixed` | `auto`) resolved for this run's device."""
-    from s2r_lightning import precision
-
     try:
         return precision.resolve(str(cfg.trainer.precision), _device(cfg.trainer))
     except ValueError as err:
@@ -182,9 +186,11 @@ def train(cfg: DictConfig) -> dict[str, Any]:
     try:
         return _train(cfg, early)
     finally:
-        early.restore()
-        while _LOCKS:  # a run that returns (or raises) gives its directory up; a killed one, the kernel
-            _LOCKS.pop().release()
+        try:
+            early.restore()  # may call a launcher's own handler (submitit's requeue raises SystemExit)
+        finally:
+            while _LOCKS:  # a run that returns (or raises) gives its directory up; a killed one, the kernel
+                _LOCKS.pop().release()
 
 
 def _train(cfg: DictConfig, early: EarlySignals) -> dict[str, Any]:
@@ -219,11 +225,8 @@ def _train(cfg: DictConfig, early: EarlySignals) -> dict[str, Any]:
     obs_shape = tuple(first_env.observation_shape)
     action_dim = int(np.prod(first_env.action_shape))
     counters = Counters()
-    hp = build.hyper(cfg)
-    aux = build.aux_loss(cfg, feature_dim=int(cfg.agent.feature_dim), action_dim=action_dim, obs_shape=obs_shape)
-    module = SACModule(obs_shape=obs_shape, action_dim=action_dim, hp=hp, aux=aux, counters=counters,
-                       log_every=int(cfg.logger.log_every), precision=resolved_precision(cfg),
-                       channels_last=cfg.trainer.channels_last)
+    module = build.module(cfg, obs_shape=obs_shape, action_dim=action_dim, counters=counters,
+                          precision=resolved_precision(cfg), channels_last=cfg.trainer.channels_last)
     module.run_config = OmegaConf.to_container(cfg, resolve=True)
     stream = StreamConfig(
         budget_env_steps=int(cfg.steps), init_steps=int(cfg.agent.init_steps),
@@ -243,11 +246,7 @@ def _train(cfg: DictConfig, early: EarlySignals) -> dict[str, Any]:
     callbacks: list[L.Callback] = []
     if cfg.logger.progress:
         callbacks.append(EnvStepProgress(int(cfg.steps), every_s=float(cfg.logger.progress_every_s), run_dir=str(cfg.run_dir)))
-    callbacks += [
-        TrainEpisodeLogger(),
-        TargetEMA(critic_tau=cfg.agent.critic_tau, encoder_tau=cfg.agent.encoder_tau,
-                  every=int(cfg.agent.target_update_freq)),
-    ]
+    callbacks += [TrainEpisodeLogger(), build.target_ema(cfg)]
     beta = build.beta_callback(cfg)
     if beta is not None:
         callbacks.append(beta)
@@ -323,8 +322,6 @@ def _hydra_entry() -> None:
     from hydra._internal import utils as hydra_utils
     from hydra.errors import ConfigCompositionException
 
-    from s2r_lightning.schema import composition_error
-
     report = hydra_utils.run_and_report
 
     def run_and_report(func: Any) -> Any:
@@ -349,8 +346,6 @@ def _hydra_entry() -> None:
 
 def main() -> None:
     if any(a in ("--help", "-h") for a in sys.argv[1:]):
-        from s2r_lightning.config import help_text
-
         print(help_text())
         return
     try:
@@ -359,8 +354,6 @@ def main() -> None:
             # tab completion: Hydra's candidates without the internal options (agent=_base, task=generic)
             import contextlib
             import io
-
-            from s2r_lightning.config import without_internal_options
 
             out = io.StringIO()
             try:

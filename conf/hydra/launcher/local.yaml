@@ -1,9 +1,12 @@
-# The same sweep on this machine through submitit's local executor (one subprocess per job, run
-# concurrently): `make sweep LAUNCHER=local ...`. Two cores: keep sweeps small here.
+# The same sweep on this machine through submitit's local executor (one subprocess per job, all
+# run concurrently): `make sweep LAUNCHER=local ...`. Two cores: keep sweeps small here.
 defaults:
   - submitit_local
 timeout_min: 1440
-gpus_per_node: 0
-cpus_per_task: 1
+# GPUs each job sees: submitit sets every job's CUDA_VISIBLE_DEVICES to 0..N-1 (with 0, to "":
+# no GPU at all), so jobs share those GPUs. `make sweep` sets S2R_LOCAL_GPUS to the GPUs of this
+# machine (GPUS=); a plain `python -m s2r_lightning.train -m hydra/launcher=local` reads it too.
+gpus_per_node: ${oc.env:S2R_LOCAL_GPUS,0}
+cpus_per_task: 1             # what each job may use: `make sweep` sets trainer.threads to it
 tasks_per_node: 1
 submitit_folder: runs/_sweeps/${now:%Y-%m-%d_%H-%M-%S}/.submitit/%j

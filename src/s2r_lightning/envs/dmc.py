@@ -131,6 +131,7 @@ class DMCEnv:
         action_repeat:     env steps per policy step.
         frame_stack:       frames per observation (1 for state).
         max_policy_steps:  policy steps per episode (episode_length // action_repeat).
+        policy_step_s:     simulated seconds per policy step (control timestep x action_repeat).
         physics:           the dm_control Physics (read it; stepping it bypasses the wrapper).
     """
 
@@ -142,6 +143,7 @@ class DMCEnv:
         self.max_policy_steps: int = config["episode_length"] // self.action_repeat
         self.image_size: int = config["image_size"]
         self.camera_id: int = config["camera_id"]
+        self.policy_step_s: float = float(env.control_timestep()) * self.action_repeat
         self._actions = ActionMap(env.action_spec())
         self.action_shape: tuple[int, ...] = self._actions.shape
         self._renderer = CameraRenderer(self.physics, self.camera_id)
@@ -179,6 +181,15 @@ class DMCEnv:
         else:
             self._stack.push(frame)
         return self._stack.observation()
+
+    def reseed(self, seed: int) -> None:
+        """Restart the task's and the background's random streams as make_env(seed=seed) starts
+        them: the next reset() begins the episode a freshly made env of that seed would."""
+        _check_seed(seed)
+        self._env.task.random.seed(seed)  # dm_control's task RandomState, made from this seed
+        if self._background is not None:
+            self._background = make_background(self._config["background"], self.image_size, seed)
+        self._needs_reset = True
 
     def reset(self) -> Step:
         """Start an episode (a new background too); the first frame fills the whole stack."""
@@ -261,6 +272,13 @@ def _check_positive(name: str, value: int, minimum: int = 1) -> None:
         raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
 
 
+def _check_seed(seed: int) -> None:
+    """dm_control seeds a numpy RandomState: an integer in [0, 2**32)."""
+    _check_positive("seed", seed, minimum=0)
+    if seed >= 2**32:
+        raise ValueError(f"seed must be < 2**32, got {seed}")
+
+
 def make_env(
     task: str,
     *,
@@ -282,9 +300,7 @@ def make_env(
     domain, task_name = resolve_task(task)
     action_repeat = default_action_repeat(domain) if action_repeat is None else action_repeat
     camera_id = default_camera_id(domain) if camera_id is None else camera_id
-    _check_positive("seed", seed, minimum=0)
-    if seed >= 2**32:
-        raise ValueError(f"seed must be < 2**32, got {seed}")
+    _check_seed(seed)
     _check_positive("image_size", image_size)
     _check_positive("frame_stack", frame_stack)
     _check_positive("action_repeat", action_repeat)

@@ -1,6 +1,10 @@
 """The auxiliary-loss slot of the SAC module (S2R, CURL, ... plug in here; `aux: none` = RAD/SAC).
 
-Contract (called by SACModule once per update, after the critic and actor/alpha steps):
+Contract (called by SACModule once per update, after the critic step: after the actor / alpha
+step by default, before it when `steps_before_actor` is set):
+- `from_config(agent_cfg, *, feature_dim, action_dim, obs_shape)` builds the loss from the
+  composed `agent` section (its own keys under `agent.aux`); `check_config(cfg)` refuses a bad
+  value of those keys in one line before anything is built (losses.registry finds both).
 - The aux owns its parameters; `param_groups()` lists them as Adam parameter groups (default: one
   group of every trainable parameter; a group may set its own `weight_decay`, e.g. SAC-AE's decoder).
   The module builds one optimiser over those groups plus, when `updates_encoder` is true, a group
@@ -9,6 +13,9 @@ Contract (called by SACModule once per update, after the critic and actor/alpha 
   grad, and a dict of detached scalar tensors (no `.item()`: the module logs them in bulk).
 - `ema_pairs()` lists (online, target) module pairs that the TargetEMA callback moves by the
   encoder tau (tau_rho); the targets never receive gradients.
+- `extra_encoder_steps`: more Adam optimisers over the online encoder alone (default betas, the
+  aux lr), each stepping once on the same aux gradient after the aux optimiser (CURL's original
+  code takes two encoder steps per update).
 """
 
 from __future__ import annotations
@@ -17,6 +24,7 @@ from abc import ABCMeta, abstractmethod
 from dataclasses import dataclass
 
 import torch
+from omegaconf import DictConfig
 from torch import nn
 
 
@@ -49,6 +57,25 @@ class AuxLoss(nn.Module, metaclass=ABCMeta):
     n_views: int = 1
     #: whether the aux optimiser also steps the online encoder (S2R, CURL: yes).
     updates_encoder: bool = True
+    #: whether the aux step runs right after the critic step, before the actor / alpha step
+    #: (DBC's original order); False: after them.
+    steps_before_actor: bool = False
+    #: extra Adam steps of the online encoder on the aux gradient per update (see the contract).
+    extra_encoder_steps: int = 0
+
+    @classmethod
+    @abstractmethod
+    def from_config(
+        cls, agent: DictConfig, *, feature_dim: int, action_dim: int, obs_shape: tuple[int, ...]
+    ) -> AuxLoss:
+        """The loss of the composed `agent` config section (its keys under `agent.aux`).
+        feature_dim: the encoder's output size; obs_shape: (C, h, w) of the views the encoder
+        sees (the crop, the translate canvas or the frame)."""
+
+    @classmethod
+    def check_config(cls, cfg: DictConfig) -> None:
+        """Raise ConfigError (one line) for a bad value of this loss's keys, or a setting it
+        cannot work with, in the whole composed config; nothing to check by default."""
 
     @abstractmethod
     def forward(  # type: ignore[override]

@@ -11,21 +11,36 @@ own, so `ema_pairs()` is empty. W (F, F) is a bilinear similarity, the only para
 No temperature and no projection head: the features are the encoder's LayerNorm output.
 
 `encoder_double_step` records a quirk of the original code, which steps the encoder with two
-Adam optimisers per CURL update. This module never steps anything; SACModule reads the attribute
-and adds the second optimiser. Default False: one Adam step per update, as the base contract says.
+Adam optimisers per CURL update. This module never steps anything: it sets the contract's
+`extra_encoder_steps` to 1 and SACModule adds the second optimiser. Default False: one Adam step
+per update.
 """
 
 from __future__ import annotations
 
 import numbers
-from collections.abc import Mapping
+from dataclasses import dataclass
 from typing import Any
 
 import torch
 import torch.nn.functional as F
+from omegaconf import MISSING, DictConfig
 from torch import nn
 
+from s2r_lightning.checks import boolean, check, get
+from s2r_lightning.errors import ConfigError
 from s2r_lightning.losses.base import AuxBatch, AuxLoss
+from s2r_lightning.losses.registry import register
+
+
+@dataclass
+class CurlAuxSchema:
+    """The types of agent.aux's keys for CURL (values: conf/agent/curl.yaml)."""
+
+    name: str = MISSING
+    lr: float = MISSING
+    beta1: float = MISSING
+    encoder_double_step: bool = MISSING
 
 
 def curl_logits(z_anchor: torch.Tensor, z_pos: torch.Tensor, W: torch.Tensor) -> torch.Tensor:
@@ -73,6 +88,7 @@ def _check_feature_dim(feature_dim: Any) -> int:
     return int(feature_dim)
 
 
+@register("curl", schema=CurlAuxSchema)
 class CURLLoss(AuxLoss):
     """CURL: InfoNCE between online-encoder anchors (views[0]) and target-encoder keys (views[1]).
 
@@ -92,19 +108,30 @@ class CURLLoss(AuxLoss):
             raise ValueError(
                 f"encoder_double_step: must be a bool (true | false), got {encoder_double_step!r}"
             )
-        #: read by SACModule: True = a second Adam over the critic encoder steps on the same
-        #: CURL gradients after the aux optimiser (the original code's two steps per update).
-        self.encoder_double_step = encoder_double_step
+        #: the contract's: True = a second Adam over the critic encoder steps on the same CURL
+        #: gradients after the aux optimiser (the original code's two steps per update).
+        self.extra_encoder_steps = int(encoder_double_step)
         # torch.rand (uniform [0, 1)) as the original initialises W; it stays fp32 whatever the
         # encoder precision (no `follows_encoder_precision`: the loss is fp32 by policy).
         self.W = nn.Parameter(torch.rand(self.feature_dim, self.feature_dim))
 
+    @property
+    def encoder_double_step(self) -> bool:
+        return self.extra_encoder_steps == 1
+
     @classmethod
-    def from_config(cls, aux_cfg: Mapping[str, Any], *, feature_dim: int) -> CURLLoss:
-        """Build from the `agent.aux` mapping (an omegaconf DictConfig or a dict). Reads
-        `encoder_double_step` (bool, default False); the optimiser keys (lr, beta1) are the
-        module's, and `name` is the builder's."""
-        return cls(feature_dim, encoder_double_step=aux_cfg.get("encoder_double_step", False))
+    def from_config(
+        cls, agent: DictConfig, *, feature_dim: int, action_dim: int, obs_shape: tuple[int, ...]
+    ) -> CURLLoss:
+        """Reads agent.aux.encoder_double_step; the optimiser keys (lr, beta1) are the module's,
+        and `name` is the registry's."""
+        return cls(feature_dim, encoder_double_step=agent.aux.encoder_double_step)
+
+    @classmethod
+    def check_config(cls, cfg: DictConfig) -> None:
+        if get(cfg, "agent.augment") == "identity":
+            raise ConfigError("agent.augment='identity' is invalid with agent.aux.name='curl': anchor and positive would be identical; allowed: crop, translate, shift")
+        check(cfg, "agent.aux.encoder_double_step", boolean, "true or false")
 
     def forward(  # type: ignore[override]
         self, batch: AuxBatch, encoder: nn.Module, target_encoder: nn.Module

@@ -22,6 +22,8 @@ What trains what (the original's routing):
 - L_reward: the reward decoder, T (through the reparameterised sample) and the encoder.
 - The target encoder: never. DBC's target encoder serves only the critic's TD target; it is an
   argument only because the aux contract passes it.
+- When: right after the critic step, before the actor / alpha step (`steps_before_actor`), as
+  the original's update orders them; the actor then reads the encoder this step has moved.
 
 Random draws (perm, then eps for the probabilistic model) come from the global torch RNG on the
 features' device, so a resumed run repeats them exactly when the project restores its RNG state.
@@ -29,25 +31,41 @@ features' device, so a resumed run repeats them exactly when the project restore
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import numbers
-from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
 import torch
 import torch.nn.functional as F
+from omegaconf import MISSING, DictConfig
 from torch import nn
 
+from s2r_lightning.checks import check, choice, get, int_at_least, num
+from s2r_lightning.errors import ConfigError
 from s2r_lightning.losses.base import AuxBatch, AuxLoss
+from s2r_lightning.losses.registry import register
 from s2r_lightning.nets.transition import TRANSITIONS, RewardDecoder
+
+
+@dataclass
+class DbcAuxSchema:
+    """The types of agent.aux's keys for DBC (values: conf/agent/dbc.yaml)."""
+
+    name: str = MISSING
+    lr: float = MISSING
+    beta1: float = MISSING
+    bisim_coef: float = MISSING
+    transition: str = MISSING
+    hidden_dim: int = MISSING
+    decoder_weight_decay: float = MISSING
+
 
 #: aux config keys from_config understands: its own, plus the aux keys the builder reads for the
 #: optimiser (name, lr, beta1). Anything else is a typo (e.g. the original's
-#: `transition_model_type`) that would otherwise silently fall back to a default.
-CONFIG_KEYS = (
-    "name", "lr", "beta1", "bisim_coef", "transition", "hidden_dim", "decoder_weight_decay",
-)
+#: `transition_model_type`) that a config without the schema could otherwise carry unread.
+CONFIG_KEYS = tuple(f.name for f in dataclasses.fields(DbcAuxSchema))
 
 
 def transition_distance(
@@ -93,6 +111,7 @@ def _real(name: str, value: Any, *, lo: float, hi: float | None = None) -> float
     return float(value)
 
 
+@register("dbc", schema=DbcAuxSchema)
 class DBCLoss(AuxLoss):
     """The DBC auxiliary loss. Owns the transition model T and the reward decoder; the encoder it
     trains is the SAC module's online critic encoder (one Adam step per update, via the module's
@@ -102,6 +121,7 @@ class DBCLoss(AuxLoss):
 
     n_views = 1
     updates_encoder = True
+    steps_before_actor = True
 
     def __init__(
         self,
@@ -134,24 +154,35 @@ class DBCLoss(AuxLoss):
 
     @classmethod
     def from_config(
-        cls, aux_cfg: Mapping[str, Any], *, feature_dim: int, action_dim: int, discount: float
+        cls, agent: DictConfig, *, feature_dim: int, action_dim: int, obs_shape: tuple[int, ...]
     ) -> DBCLoss:
-        """Build from the `agent.aux` config (keys bisim_coef, transition, hidden_dim,
-        decoder_weight_decay; absent ones take the constructor defaults). `discount` is the
+        """Reads agent.aux's bisim_coef, transition, hidden_dim, decoder_weight_decay, and the
         agent's SAC discount: DBC's gamma is the RL one."""
-        unknown = sorted(set(aux_cfg.keys()) - set(CONFIG_KEYS))
+        aux = agent.aux
+        unknown = sorted(set(aux.keys()) - set(CONFIG_KEYS))
         if unknown:
             raise ValueError(f"aux config: unknown key(s) {unknown}; allowed: {list(CONFIG_KEYS)}")
         return cls(
             int(feature_dim),
             int(action_dim),
-            discount=float(discount),
+            discount=float(agent.discount),
             # float(): YAML 1.1 reads "1e-7" (no dot) as a string.
-            bisim_coef=float(aux_cfg.get("bisim_coef", 0.5)),
-            transition=str(aux_cfg.get("transition", "probabilistic")),
-            hidden_dim=aux_cfg.get("hidden_dim", 512),  # no int(): 512.5 must not pass as 512
-            decoder_weight_decay=float(aux_cfg.get("decoder_weight_decay", 1e-7)),
+            bisim_coef=float(aux.bisim_coef),
+            transition=str(aux.transition),
+            hidden_dim=aux.hidden_dim,  # no int(): 512.5 must not pass as 512
+            decoder_weight_decay=float(aux.decoder_weight_decay),
         )
+
+    @classmethod
+    def check_config(cls, cfg: DictConfig) -> None:
+        a = "agent.aux."
+        check(cfg, a + "bisim_coef", lambda v: num(v) and v >= 0, "a finite float >= 0")
+        check(cfg, a + "transition", choice("probabilistic", "deterministic"), "probabilistic, deterministic")
+        check(cfg, a + "hidden_dim", int_at_least(1), "an integer >= 1")
+        check(cfg, a + "decoder_weight_decay", lambda v: num(v) and v >= 0, "a finite float >= 0")
+        n_step = get(cfg, "replay.n_step")
+        if n_step != 1:  # the bisimulation metric and the transition model are one-step quantities
+            raise ConfigError(f"replay.n_step={n_step} is invalid with agent.aux.name='dbc'; allowed: 1")
 
     def param_groups(self) -> list[dict]:
         params = [*self.transition.parameters(), *self.reward_decoder.parameters()]

@@ -35,9 +35,13 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import torch
+from omegaconf import MISSING, DictConfig, OmegaConf
 from torch import nn
 
+from s2r_lightning.checks import boolean, check, choice, get, int_at_least, is_int, pos_float
+from s2r_lightning.errors import ConfigError
 from s2r_lightning.losses.base import AuxBatch, AuxLoss
+from s2r_lightning.losses.registry import register
 from s2r_lightning.nets.s2r import apply_per_view, fuse, fusion_net, predictor_net, view_head
 
 _HALF_LOG_2PI = 0.5 * math.log(2.0 * math.pi)
@@ -52,6 +56,46 @@ MAX_VIEWS = 4
 #: Early on rho_bar is random and z'_j carry little task information: a strong bottleneck then
 #: would compress away what the predictors cannot explain yet.
 DEFAULT_BETA_START = 1e-4
+
+
+@dataclass
+class BetaViewSchema:
+    start: float = MISSING
+    end: float = MISSING
+
+
+@dataclass
+class BetaSchema:
+    start: float = MISSING
+    end: float = MISSING
+    length: int = MISSING
+    per_view: list[BetaViewSchema] | None = MISSING
+    update_every: int = MISSING
+
+
+@dataclass
+class S2RAuxSchema:
+    """The types of agent.aux's keys for S2R (values: conf/agent/s2r.yaml)."""
+
+    name: str = MISSING
+    n_views: int = MISSING
+    objective: str = MISSING
+    predict: str = MISSING
+    latent_dim: int = MISSING
+    hidden_dim: int = MISSING
+    targets: str = MISSING
+    learn_predictor_std: bool = MISSING
+    lr: float = MISSING
+    beta1: float = MISSING
+    beta: BetaSchema = field(default_factory=BetaSchema)
+
+
+def beta_views(aux: DictConfig) -> list[tuple[float, float]]:
+    """(start, end) of each view's beta schedule: agent.aux.beta.per_view, else the shared
+    start / end for every one of the n_views."""
+    b = aux.beta
+    per_view = b.per_view or [{"start": b.start, "end": b.end}] * aux.n_views
+    return [(float(v["start"]), float(v["end"])) for v in per_view]
 
 
 def gaussian_kl_std_normal(mu: torch.Tensor, std: torch.Tensor) -> torch.Tensor:
@@ -122,6 +166,7 @@ def _beta_values(values: float | Sequence[float], n: int, name: str) -> list[flo
     return vals
 
 
+@register("s2r", schema=S2RAuxSchema)
 class MCEBLoss(AuxLoss):
     """The S2R auxiliary loss. Owns psi_j, f_theta, g_wj, g_w (and, for targets="ema_heads",
     the EMA targets psi_bar, f_bar). With targets="encoder" the latent targets are F-dim
@@ -191,6 +236,47 @@ class MCEBLoss(AuxLoss):
             self.target_fusion = copy.deepcopy(self.fusion).requires_grad_(False)
         self.beta: torch.Tensor
         self.register_buffer("beta", torch.tensor(beta, dtype=torch.float32))
+
+    @classmethod
+    def from_config(
+        cls, agent: DictConfig, *, feature_dim: int, action_dim: int, obs_shape: tuple[int, ...]
+    ) -> MCEBLoss:
+        """Reads agent.aux; beta_j starts at its schedule's value at env step 0 (its start)."""
+        aux = agent.aux
+        return cls(
+            feature_dim=feature_dim, action_dim=action_dim, latent_dim=aux.latent_dim,
+            hidden_dim=aux.hidden_dim, n_views=aux.n_views, objective=aux.objective,
+            predict=aux.predict, beta_init=[start for start, _ in beta_views(aux)],
+            learn_predictor_std=aux.learn_predictor_std, targets=aux.targets,
+        )
+
+    @classmethod
+    def check_config(cls, cfg: DictConfig) -> None:
+        a = "agent.aux."
+        n = check(cfg, a + "n_views", lambda v: is_int(v) and 1 <= v <= 4, "an integer in 1..4")
+        if get(cfg, "agent.augment") == "identity":
+            raise ConfigError("agent.augment='identity' is invalid with agent.aux.name='s2r': every view would be identical; allowed: crop, translate, shift")
+        obj = check(cfg, a + "objective", choice("mceb", "ceb", "mib"), "mceb, ceb, mib")
+        check(cfg, a + "predict", choice("both", "latent", "reward"), "both, latent, reward")
+        check(cfg, a + "targets", choice("encoder", "ema_heads"), "encoder, ema_heads")
+        if obj == "ceb" and n != 1:
+            raise ConfigError(f"agent.aux.n_views={n} is invalid for objective ceb; allowed: 1")
+        if obj in ("mceb", "mib") and n < 2:
+            raise ConfigError(f"agent.aux.n_views={n} is invalid for objective {obj}; allowed: 2..4 (ceb for 1)")
+        for k in ("latent_dim", "hidden_dim"):
+            check(cfg, a + k, int_at_least(1), "an integer >= 1")
+        check(cfg, a + "learn_predictor_std", boolean, "true or false")
+        for k in ("start", "end"):
+            check(cfg, a + f"beta.{k}", pos_float, "a finite float > 0")
+        check(cfg, a + "beta.length", int_at_least(1), "an integer >= 1 (env steps)")
+        check(cfg, a + "beta.update_every", int_at_least(1), "an integer >= 1 (env steps)")
+        per_view = get(cfg, a + "beta.per_view")
+        if per_view is not None:
+            if not OmegaConf.is_list(per_view) or len(per_view) != n:
+                raise ConfigError(f"agent.aux.beta.per_view={per_view!r} is invalid; allowed: null or a list of one {{start, end}} per view ({n})")
+            for j in range(n):
+                for k in ("start", "end"):
+                    check(cfg, a + f"beta.per_view.{j}.{k}", pos_float, "a finite float > 0")
 
     def set_beta(self, values: torch.Tensor | Sequence[float] | float) -> None:
         """Write beta_j (one value = all views) into the (N,) buffer in place. Floats go in by

@@ -16,20 +16,34 @@ losses.base), gets none.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
-from typing import Any
+from dataclasses import dataclass
 
 import torch
 import torch.nn.functional as F
+from omegaconf import MISSING, DictConfig
 from torch import nn
 
+from s2r_lightning.checks import check, is_int, num
 from s2r_lightning.losses.base import AuxBatch, AuxLoss
+from s2r_lightning.losses.registry import register
 from s2r_lightning.nets.decoder import PixelDecoder
 
 #: SAC-AE's train.py values (its class defaults are 0.0 for both lambdas).
 DEFAULT_LATENT_LAMBDA = 1e-6
 DEFAULT_DECODER_WEIGHT_DECAY = 1e-7
 DEFAULT_BITS = 5
+
+
+@dataclass
+class SacAeAuxSchema:
+    """The types of agent.aux's keys for SAC-AE (values: conf/agent/sac_ae.yaml)."""
+
+    name: str = MISSING
+    lr: float = MISSING
+    beta1: float = MISSING
+    bits: int = MISSING
+    latent_lambda: float = MISSING
+    decoder_weight_decay: float = MISSING
 
 
 def _check_bits(bits: int) -> None:
@@ -59,6 +73,7 @@ def preprocess_obs(
     return x + noise / bins - 0.5
 
 
+@register("sac_ae", schema=SacAeAuxSchema)
 class SACAELoss(AuxLoss):
     """SAC-AE's reconstruction loss. Owns the pixel decoder; trains it and the online encoder.
 
@@ -105,29 +120,29 @@ class SACAELoss(AuxLoss):
 
     @classmethod
     def from_config(
-        cls,
-        aux_cfg: Mapping[str, Any],
-        *,
-        obs_shape: tuple[int, int, int],
-        feature_dim: int,
-        num_layers: int,
-        num_filters: int,
+        cls, agent: DictConfig, *, feature_dim: int, action_dim: int, obs_shape: tuple[int, ...]
     ) -> SACAELoss:
-        """From `agent.aux` (keys latent_lambda, decoder_weight_decay, bits; absent = defaults).
-        The network sizes are the agent's (the encoder's), not the aux config's."""
-        bits = aux_cfg.get("bits", DEFAULT_BITS)
+        """Reads agent.aux's latent_lambda, decoder_weight_decay, bits. The network sizes are the
+        agent's (the encoder's), not the aux config's; obs_shape is what the decoder rebuilds."""
+        aux = agent.aux
+        bits = aux.bits
         if isinstance(bits, float) and bits.is_integer():  # 5.0 passes config validation
             bits = int(bits)
         return cls(
-            obs_shape,
-            feature_dim=int(feature_dim), num_layers=int(num_layers), num_filters=int(num_filters),
+            (int(obs_shape[0]), int(obs_shape[1]), int(obs_shape[2])),
+            feature_dim=int(feature_dim), num_layers=int(agent.num_layers), num_filters=int(agent.num_filters),
             # float(): a config may write 0 (an int) or pass a string override.
-            latent_lambda=float(aux_cfg.get("latent_lambda", DEFAULT_LATENT_LAMBDA)),
-            decoder_weight_decay=float(
-                aux_cfg.get("decoder_weight_decay", DEFAULT_DECODER_WEIGHT_DECAY)
-            ),
+            latent_lambda=float(aux.latent_lambda),
+            decoder_weight_decay=float(aux.decoder_weight_decay),
             bits=bits,  # no int(): 4.5 must fail, not pass as 4
         )
+
+    @classmethod
+    def check_config(cls, cfg: DictConfig) -> None:
+        a = "agent.aux."
+        check(cfg, a + "bits", lambda v: is_int(v) and 1 <= v <= 8, "an integer in 1..8")
+        for k in ("latent_lambda", "decoder_weight_decay"):
+            check(cfg, a + k, lambda v: num(v) and v >= 0, "a finite float >= 0")
 
     def param_groups(self) -> list[dict]:
         """One group: the decoder with its L2 decay. The module adds the encoder as a group of

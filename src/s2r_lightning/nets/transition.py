@@ -11,6 +11,9 @@ next encoder feature from (z, a) as a diagonal Gaussian (mu, sigma), each (B, F)
 
 `draw(mu, sigma, eps)` is the reparameterised sample from an already computed (mu, sigma), so a
 loss that needs both the distribution and a sample pays for one forward pass.
+
+Initialisation: PyTorch's default for nn.Linear (not the orthogonal `nets.init.weight_init` of
+the actor, critic and encoder), as DBC's original transition model and reward decoder keep it.
 """
 
 from __future__ import annotations
@@ -19,8 +22,6 @@ import math
 
 import torch
 from torch import nn
-
-from s2r_lightning.nets.init import weight_init
 
 
 def _check_dims(**dims: int) -> None:
@@ -72,7 +73,6 @@ class ProbabilisticTransition(nn.Module):
         self.trunk = _TransitionTrunk(feature_dim, action_dim, hidden_dim)
         self.fc_mu = nn.Linear(hidden_dim, feature_dim)
         self.fc_sigma = nn.Linear(hidden_dim, feature_dim)
-        self.apply(weight_init)
 
     def forward(self, z: torch.Tensor, a: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         x = self.trunk(z, a)
@@ -112,7 +112,6 @@ class DeterministicTransition(nn.Module):
         self.feature_dim, self.action_dim = feature_dim, action_dim
         self.trunk = _TransitionTrunk(feature_dim, action_dim, hidden_dim)
         self.fc_mu = nn.Linear(hidden_dim, feature_dim)
-        self.apply(weight_init)
 
     def forward(self, z: torch.Tensor, a: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         mu = self.fc_mu(self.trunk(z, a))
@@ -142,7 +141,6 @@ class RewardDecoder(nn.Module):
             nn.ReLU(),
             nn.Linear(hidden_dim, 1),
         )
-        self.apply(weight_init)
 
     def forward(self, z: torch.Tensor) -> torch.Tensor:
         return self.net(z)
