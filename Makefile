@@ -19,7 +19,7 @@ ARGS ?=
 TRAIN_ARGS := task=$(TASK) agent=$(AGENT) setting=$(SETTING) seed=$(SEED) preset=$(PRESET) \
 	$(if $(STEPS),steps=$(STEPS)) $(if $(RUN_DIR),run_dir=$(RUN_DIR)) $(if $(RESUME),resume=$(RESUME)) $(ARGS)
 
-.PHONY: results campaign export help install train eval report sweep test test-fast test-all lint bench-env bench-replay bench-update bench-state clean-venv
+.PHONY: results campaign export tune help install train eval report sweep test test-fast test-all lint bench-env bench-replay bench-update bench-state clean-venv
 
 help: ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-14s %s\n", $$1, $$2}'
@@ -52,6 +52,13 @@ LOCAL_ARGS = $(if $(filter local,$(LAUNCHER)),'trainer.threads=$${hydra:launcher
 sweep: $(STAMP) ## one run per task x agent x seed: make sweep TASKS=cup_catch,walker_walk AGENTS=s2r,rad SEEDS=1-5 [LAUNCHER=local|slurm] [GPUS=] [STEPS=]
 	$(LOCAL_ENV) $(PY) -m s2r_lightning.train -m task=$(TASKS) agent=$(AGENTS) "seed=$(SEED_SWEEP)" setting=$(SETTING) resume=auto \
 		$(if $(filter-out basic,$(LAUNCHER)),hydra/launcher=$(LAUNCHER)) $(LOCAL_ARGS) $(if $(STEPS),steps=$(STEPS)) $(ARGS)
+
+TRIALS ?= 20
+TUNE_STEPS ?= 20000
+tune: $(STAMP) ## Optuna search of S2R's critic lr and beta end on a short budget (conf/hydra/sweeper/tune.yaml): make tune TASK=cartpole_swingup [TRIALS=20 TUNE_STEPS=20000]
+	$(PY) -m s2r_lightning.train -m hydra/sweeper=tune hydra.sweeper.n_trials=$(TRIALS) \
+		'+hydra.hydra_logging.loggers.alembic.level=WARNING' task=$(TASK) agent=$(AGENT) setting=$(SETTING) \
+		seed=$(SEED) steps=$(TUNE_STEPS) $(ARGS)
 
 RUNS ?= runs
 OUT ?=

@@ -54,6 +54,8 @@ from pathlib import Path
 from typing import Any
 
 from s2r_lightning import ledger
+from s2r_lightning.budget import final_step, run_action_repeat
+from s2r_lightning.cli_runs import log_path, log_tail, start, train_command
 
 REPO = Path(__file__).resolve().parents[1]
 DEFAULT_PLAN = REPO / "benchmarks" / "campaign_plan.yaml"
@@ -158,7 +160,7 @@ def run_dirs(root: Path, job: Job) -> list[Path]:
 
 def reached(run_dir: Path) -> int:
     """The env step of the run's last evaluation (0 when none)."""
-    rows = ledger._eval_rows(run_dir / "eval.csv")
+    rows = ledger.eval_rows(run_dir / "eval.csv")
     return int(float(rows[-1]["env_step"])) if rows else 0
 
 
@@ -167,13 +169,6 @@ def progress(run_dir: Path) -> int:
     below it)."""
     steps = ledger.max_env_step(run_dir / "metrics.csv")
     return int(steps) if steps else reached(run_dir)
-
-
-def final_step(job: Job, run_dir: Path) -> int:
-    from omegaconf import OmegaConf
-
-    repeat = int(OmegaConf.load(run_dir / "config.yaml").task.action_repeat or 1)
-    return job.steps // repeat * repeat
 
 
 def choose_run_dir(root: Path, job: Job) -> tuple[Path, str]:
@@ -226,10 +221,11 @@ def _die_with_parent() -> None:
 
 def command(job: Job, run_dir: Path, precision: str) -> list[str]:
     k = job.key
-    return [sys.executable, "-m", "s2r_lightning.train", f"task={k.task}", f"agent={k.agent}", f"seed={k.seed}",
-            f"setting={k.setting}", f"steps={job.steps}", f"trainer.precision={precision}", "trainer.threads=auto",
-            f"run_dir={run_dir}", "resume=auto", f"eval.every={job.eval_every}", f"eval.episodes={job.eval_episodes}",
-            f"checkpoint.every={job.checkpoint_every}", "logger.progress_every_s=300", *job.overrides]
+    return train_command([f"task={k.task}", f"agent={k.agent}", f"seed={k.seed}", f"setting={k.setting}",
+                          f"steps={job.steps}", f"trainer.precision={precision}", "trainer.threads=auto",
+                          f"run_dir={run_dir}", "resume=auto", f"eval.every={job.eval_every}",
+                          f"eval.episodes={job.eval_episodes}", f"checkpoint.every={job.checkpoint_every}",
+                          "logger.progress_every_s=300", *job.overrides])
 
 
 class Campaign:
@@ -268,10 +264,8 @@ class Campaign:
         with (run_dir.parent / f"{run_dir.name}.commits").open("a") as f:  # one line per segment
             f.write(self.head + "\n")
         print(f"[{how}] {job.name} ({precision}) at env step {progress(run_dir)} -> {run_dir}", flush=True)
-        log = (run_dir.parent / f"{run_dir.name}.log").open("ab")
-        job.proc = subprocess.Popen(cmd, cwd=REPO, env=env, stdout=log, stderr=subprocess.STDOUT,
-                                    start_new_session=True, preexec_fn=_die_with_parent)
-        log.close()  # the child holds its own descriptor
+        job.proc = start(cmd, run_dir, cwd=REPO, env=env, append=True, start_new_session=True,
+                         preexec_fn=_die_with_parent)
         job.state, job.started = "running", time.time()
 
     def _finish(self, job: Job) -> None:
@@ -280,7 +274,7 @@ class Campaign:
         job.proc = None
         job.reached = reached(job.run_dir)
         minutes = (time.time() - job.started) / 60
-        if rc == 0 and job.reached >= final_step(job, job.run_dir):
+        if rc == 0 and job.reached >= final_step(job.steps, run_action_repeat(job.run_dir) or 1):
             commits = (job.run_dir.parent / f"{job.run_dir.name}.commits").read_text().split()
             dest = ledger.record(job.run_dir, self.results, job.key, command=job.info["command"][1:],
                                  overrides=job.overrides, repo=REPO, precision=job.info["precision"],
@@ -296,10 +290,9 @@ class Campaign:
                   flush=True)
         else:
             job.state = "failed"
-            log = job.run_dir.parent / f"{job.run_dir.name}.log"
-            tail = log.read_text(errors="replace").strip().splitlines()[-10:]
-            print(f"[failed] {job.name} (exit {rc}) at env step {job.reached}; last lines of {log}:", flush=True)
-            print("\n".join("    " + line for line in tail), flush=True)
+            print(f"[failed] {job.name} (exit {rc}) at env step {job.reached}; last lines of {log_path(job.run_dir)}:",
+                  flush=True)
+            print(log_tail(job.run_dir, 10), flush=True)
 
     def _commit(self, job: Job, dest: Path, final: float) -> None:
         rel = dest.relative_to(REPO) if dest.is_relative_to(REPO) else None

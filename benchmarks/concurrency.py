@@ -21,16 +21,16 @@ pipeline check, ~3 minutes on 2 cores). The last printed line is one JSON object
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import os
 import subprocess
-import sys
 import tempfile
 import time
 from pathlib import Path
 from typing import Any
 
+from s2r_lightning.cli_runs import train_command
+from s2r_lightning.ledger import training_wall
 from s2r_lightning.machine import cpu_info
 from s2r_lightning.threads import affinity_cores
 
@@ -44,18 +44,6 @@ def parse_config(text: str) -> tuple[int, str]:
     return int(jobs), threads
 
 
-def training_seconds(run_dir: Path) -> tuple[float, float]:
-    """(training wall seconds, env steps) of a finished run, from its metrics.csv."""
-    elapsed, steps = 0.0, 0.0
-    with (run_dir / "metrics.csv").open(newline="") as f:
-        for row in csv.DictReader(f):
-            if row.get("perf/elapsed_s"):
-                elapsed = max(elapsed, float(row["perf/elapsed_s"]))
-            if row.get("env_step"):
-                steps = max(steps, float(row["env_step"]))
-    return elapsed, steps
-
-
 def measure(jobs: int, threads: str, a: argparse.Namespace, work: Path) -> dict[str, Any]:
     procs, dirs = [], []
     env = dict(os.environ)
@@ -63,10 +51,10 @@ def measure(jobs: int, threads: str, a: argparse.Namespace, work: Path) -> dict[
     for seed in range(1, jobs + 1):
         run_dir = work / f"{jobs}x{threads}" / f"seed_{seed}"
         dirs.append(run_dir)
-        cmd = [sys.executable, "-m", "s2r_lightning.train", f"task={a.task}", f"agent={a.agent}", f"seed={seed}",
-               f"steps={a.steps}", f"agent.init_steps={a.init_steps}", f"eval.every={10 * a.steps}", "eval.episodes=1",
-               "eval.video=false", "logger.progress=false", "logger.tensorboard=false", f"checkpoint.every={10 * a.steps}",
-               f"run_dir={run_dir}", "trainer.precision=32-true"]
+        cmd = train_command([f"task={a.task}", f"agent={a.agent}", f"seed={seed}", f"steps={a.steps}",
+                             f"agent.init_steps={a.init_steps}", f"eval.every={10 * a.steps}", "eval.episodes=1",
+                             "eval.video=false", "logger.progress=false", "logger.tensorboard=false",
+                             f"checkpoint.every={10 * a.steps}", f"run_dir={run_dir}", "trainer.precision=32-true"])
         if threads != "default":
             cmd.append(f"trainer.threads={threads}")
         else:  # torch's own default: as many threads as cores, whatever else runs
@@ -78,7 +66,8 @@ def measure(jobs: int, threads: str, a: argparse.Namespace, work: Path) -> dict[
         if p.returncode != 0:
             raise SystemExit(f"error: a {jobs}x{threads} run failed (exit {p.returncode}): {err.decode()[-500:]}")
     wall = time.perf_counter() - t0
-    per = [training_seconds(d) for d in dirs]
+    per = [training_wall(d) for d in dirs]
+    per = [(wall or 0.0, steps) for wall, steps in per]
     return {"jobs": jobs, "threads": threads, "per_job_s": [s for s, _ in per], "env_steps": [n for _, n in per],
             "process_wall_s": wall, "throughput": sum(n for _, n in per) / max(s for s, _ in per)}
 

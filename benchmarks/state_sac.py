@@ -50,11 +50,14 @@ import os
 import shutil
 import statistics
 import subprocess
-import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
+
+from s2r_lightning.budget import final_step, run_action_repeat, task_action_repeat
+from s2r_lightning.cli_runs import log_path, log_tail, start, train_command
+from s2r_lightning.report import RunRecord, plot_curves, published_score, read_curve
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -64,29 +67,21 @@ QUICK = {"steps": 4000, "eval_every": 2000, "init_steps": 100, "seeds": [1]}
 
 
 @dataclass
-class Run:
-    """One (task, seed) training run and what came back from it."""
+class Run(RunRecord):
+    """One (task, seed) training run: its record as the report reads it (the action repeat is the
+    task's until the run's config.yaml says otherwise) and what its subprocess did."""
 
-    task: str
-    seed: int
-    run_dir: Path
-    args: list[str]
-    action_repeat: int  # env steps per policy step (read back from the run's config.yaml)
-    steps: int  # env-step budget
+    args: list[str] = field(default_factory=list)  # the training CLI's overrides
+    steps: int = 0  # env-step budget
     wall_s: float = 0.0
     cpu_s: float = 0.0  # user + system CPU seconds of the subprocess (robust to a busy machine)
     returncode: int | None = None
     reused: bool = False
-    evals: list[tuple[float, float]] = field(default_factory=list)  # (env_step, mean return)
     ms_per_env_step: float | None = None  # training phase (update + env step), median
 
     @property
     def sidecar(self) -> Path:
-        return self.run_dir.with_name(self.run_dir.name + ".bench.json")
-
-    @property
-    def log(self) -> Path:
-        return self.run_dir.with_name(self.run_dir.name + ".log")
+        return self.path.with_name(self.path.name + ".bench.json")
 
 
 def cli_args(task: str, seed: int, run_dir: Path, a: argparse.Namespace) -> list[str]:
@@ -103,48 +98,41 @@ def cli_args(task: str, seed: int, run_dir: Path, a: argparse.Namespace) -> list
     return args + list(a.set)
 
 
-def read_metrics(path: Path) -> tuple[list[tuple[float, float]], float | None]:
-    """Evaluation points (env_step, mean return) and the median training-phase ms per env step."""
-    evals: dict[float, float] = {}
-    rates: list[float] = []
-    with path.open(newline="") as f:
-        for row in csv.DictReader(f):
-            if row.get("eval/episode_return"):
-                evals[float(row["env_step"])] = float(row["eval/episode_return"])
-            if row.get("perf/env_steps_per_s"):
-                rates.append(float(row["perf/env_steps_per_s"]))
-    ms = 1e3 / statistics.median(rates) if rates else None
-    return sorted(evals.items()), ms
+def training_ms_per_env_step(metrics: Path) -> float | None:
+    """The median training-phase ms per env step (update + env step) of a metrics.csv."""
+    with metrics.open(newline="") as f:
+        rates = [float(row["perf/env_steps_per_s"]) for row in csv.DictReader(f) if row.get("perf/env_steps_per_s")]
+    return 1e3 / statistics.median(rates) if rates else None
 
 
-def finished(run: Run, steps: int) -> bool:
+def finished(run: Run) -> bool:
     """True when the run directory holds an evaluation at the full budget."""
-    metrics = run.run_dir / "metrics.csv"
+    metrics = run.path / "metrics.csv"
     if not metrics.is_file():
         return False
-    evals, _ = read_metrics(metrics)
-    return bool(evals) and evals[-1][0] >= final_step(steps, run.action_repeat)
+    evals = read_curve(metrics)
+    return bool(evals) and max(evals) >= final_step(run.steps, run.action_repeat)
 
 
-def prepare(runs: list[Run], steps: int, overwrite: bool) -> list[Run]:
+def prepare(runs: list[Run], overwrite: bool) -> list[Run]:
     """Mark reusable runs, clear stale ones; return the runs still to do."""
     todo = []
     for run in runs:
         side = json.loads(run.sidecar.read_text()) if run.sidecar.is_file() else None
-        done = finished(run, steps)
+        done = finished(run)
         if done and not overwrite and side is not None and side.get("returncode") == 0:
             if side.get("args") != run.args:
                 raise SystemExit(
-                    f"error: {run.run_dir} holds a finished run with other settings "
+                    f"error: {run.path} holds a finished run with other settings "
                     f"({side.get('args')}); pass --overwrite or another --out"
                 )
             run.reused, run.returncode, run.wall_s = True, 0, float(side["wall_s"])
             run.cpu_s = float(side.get("cpu_s", 0.0))
             continue
         if done and not overwrite and side is None:
-            raise SystemExit(f"error: {run.run_dir} holds a finished run not made by this "
+            raise SystemExit(f"error: {run.path} holds a finished run not made by this "
                              "benchmark; pass --overwrite or another --out")  # fmt: skip
-        for p in (run.run_dir, run.sidecar, run.log):
+        for p in (run.path, run.sidecar, log_path(run.path)):
             if p.is_dir():
                 shutil.rmtree(p)
             elif p.exists():
@@ -153,59 +141,33 @@ def prepare(runs: list[Run], steps: int, overwrite: bool) -> list[Run]:
     return todo
 
 
-def task_action_repeat(task: str, overrides: list[str]) -> int:
-    """The action repeat a run of `task` will use: an override, the task config, the domain's."""
-    from omegaconf import OmegaConf
-
-    from s2r_lightning.config import CONF_DIR
-    from s2r_lightning.envs import default_action_repeat, resolve_task
-
-    for o in overrides:
-        if o.startswith("task.action_repeat="):
-            return int(o.split("=", 1)[1])
-    path = CONF_DIR / "task" / f"{task}.yaml"
-    repeat = OmegaConf.load(path).get("action_repeat") if path.is_file() else None
-    return int(repeat) if repeat else default_action_repeat(resolve_task(task)[0])
-
-
-def final_step(steps: int, repeat: int) -> int:
-    """The env step of a run's last evaluation: the budget rounded down to whole policy steps."""
-    return steps // repeat * repeat
-
-
 def execute(todo: list[Run], jobs: int, env: dict[str, str]) -> None:
     """Run the CLI subprocesses, `jobs` at a time, longest (most policy steps) first."""
     queue = sorted(todo, key=lambda r: -r.steps / r.action_repeat)
-    active: list[tuple[Run, subprocess.Popen[bytes], float, Any]] = []
+    active: list[tuple[Run, subprocess.Popen[bytes], float]] = []
     try:
         while queue or active:
             while queue and len(active) < jobs:
                 run = queue.pop(0)
-                run.run_dir.parent.mkdir(parents=True, exist_ok=True)
-                log = run.log.open("wb")
-                cmd = [sys.executable, "-m", "s2r_lightning.train", *run.args]
-                proc = subprocess.Popen(cmd, cwd=REPO, env=env, stdout=log,
-                                        stderr=subprocess.STDOUT)  # fmt: skip
+                proc = start(train_command(run.args), run.path, cwd=REPO, env=env)
                 print(f"[start] {run.task} seed {run.seed}", flush=True)
-                active.append((run, proc, time.perf_counter(), log))
+                active.append((run, proc, time.perf_counter()))
             time.sleep(0.2)
             for item in list(active):
-                run, proc, start, log = item
+                run, proc, started = item
                 pid, status, usage = os.wait4(proc.pid, os.WNOHANG)  # reaps it: CPU time too
                 if pid == 0:
                     continue
                 proc.returncode = os.waitstatus_to_exitcode(status)
                 active.remove(item)
-                log.close()
-                run.returncode, run.wall_s = proc.returncode, time.perf_counter() - start
+                run.returncode, run.wall_s = proc.returncode, time.perf_counter() - started
                 run.cpu_s = usage.ru_utime + usage.ru_stime
                 finish(run)
     finally:  # interrupted: stop the runs this benchmark started (they would be rerun anyway)
-        for _, proc, _, log in active:
+        for _, proc, _ in active:
             if proc.returncode is None:
                 proc.terminate()
                 proc.wait()
-            log.close()
 
 
 def finish(run: Run) -> None:
@@ -217,21 +179,16 @@ def finish(run: Run) -> None:
     print(f"[{state}] {run.task} seed {run.seed}: {run.wall_s / 60:.2f} min "
           f"(CPU {run.cpu_s / 60:.2f} min)", flush=True)  # fmt: skip
     if run.returncode != 0:
-        tail = run.log.read_text(errors="replace").strip().splitlines()[-15:]
-        print("\n".join("    " + line for line in tail), flush=True)
+        print(log_tail(run.path, 15), flush=True)
 
 
 def collect(run: Run) -> None:
     """Read a finished run's evaluation curve, speed and action repeat."""
-    metrics = run.run_dir / "metrics.csv"
+    metrics = run.path / "metrics.csv"
     if metrics.is_file():
-        run.evals, run.ms_per_env_step = read_metrics(metrics)
-    config = run.run_dir / "config.yaml"
-    if config.is_file():
-        from omegaconf import OmegaConf
-
-        repeat = OmegaConf.load(config).task.action_repeat
-        run.action_repeat = int(repeat) if repeat else run.action_repeat
+        run.evals, run.ms_per_env_step = read_curve(metrics), training_ms_per_env_step(metrics)
+    if (run.path / "config.yaml").is_file():
+        run.action_repeat = run_action_repeat(run.path) or run.action_repeat
 
 
 def mean_std(values: list[float]) -> tuple[float, float]:
@@ -241,11 +198,9 @@ def mean_std(values: list[float]) -> tuple[float, float]:
 
 
 def summarise(task: str, runs: list[Run], steps: int) -> dict[str, Any]:
-    """Per-task figures: final score per seed (the evaluation at `steps`), mean, std, pass."""
-    finals = {r.seed: v for r in runs for s, v in r.evals
-              if s == final_step(steps, r.action_repeat)}  # fmt: skip
-    from s2r_lightning.report import published_score
-
+    """Per-task figures: final score per seed (its evaluation at `steps`, or within one policy
+    step below it, as the report reads a column), mean, std, pass."""
+    finals = {r.seed: v for r in runs if (v := r.at(steps)) is not None}
     published = published_score(task, "state_sac")
     complete = len(finals) == len(runs)
     out: dict[str, Any] = {
@@ -274,13 +229,9 @@ def plot(tasks: list[str], runs: list[Run], png: Path, title: str) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from s2r_lightning.report import RunRecord, plot_curves
-
-    records = [RunRecord(r.run_dir, r.task, "state_sac", "default", r.seed, r.action_repeat,
-                         {s: v for s, v in r.evals}) for r in runs]  # fmt: skip
     fig, axes = plt.subplots(1, len(tasks), figsize=(5.2 * len(tasks), 4.0), squeeze=False)
     for ax, task in zip(axes[0], tasks, strict=True):
-        plot_curves(ax, records, task, [100000])
+        plot_curves(ax, runs, task, [100000])
     fig.suptitle(title)
     fig.tight_layout()
     png.parent.mkdir(parents=True, exist_ok=True)
@@ -369,14 +320,14 @@ def main() -> None:
     for task in a.tasks:
         for seed in a.seeds:
             run_dir = a.out / task / f"seed_{seed}"
-            repeat = task_action_repeat(task, a.set)
-            runs.append(Run(task, seed, run_dir, cli_args(task, seed, run_dir, a), repeat, a.steps))
-    start = time.perf_counter()
-    todo = prepare(runs, a.steps, overwrite)
+            runs.append(Run(run_dir, task, "state_sac", "default", seed, task_action_repeat(task, a.set),
+                            args=cli_args(task, seed, run_dir, a), steps=a.steps))
+    t0 = time.perf_counter()
+    todo = prepare(runs, overwrite)
     print(f"State SAC benchmark: {len(runs)} runs ({len(runs) - len(todo)} reused), "
           f"{a.steps} env steps, hidden {a.hidden_dim}, {a.jobs} at a time -> {a.out}", flush=True)
     execute(todo, a.jobs, env)
-    total_min = (time.perf_counter() - start) / 60
+    total_min = (time.perf_counter() - t0) / 60
     for run in runs:
         collect(run)
 

@@ -100,7 +100,12 @@ def _atomic_link(src: Path, dst: Path) -> None:
 
 
 class EnvStepCheckpoint(L.Callback):
-    def __init__(self, directory: str | Path, *, every: int, keep_last: int = 3, save_on_end: bool = True) -> None:
+    """Checkpoints every `every` env steps and at the end; with `save_best`, also `best.ckpt`: the
+    state at the evaluation with the highest mean return so far (read from the callback metrics
+    the Evaluation callback publishes, which runs before this one at the same hook)."""
+
+    def __init__(self, directory: str | Path, *, every: int, keep_last: int = 3, save_on_end: bool = True,
+                 save_best: bool = False) -> None:
         if every < 1:
             raise ValueError(f"checkpoint.every must be >= 1 env step, got {every}")
         if keep_last < 1:
@@ -109,7 +114,11 @@ class EnvStepCheckpoint(L.Callback):
         self.every = every
         self.keep_last = keep_last
         self.save_on_end = save_on_end
+        self.save_best = save_best
         self._last_saved_step = -1
+        self._best_return = float("-inf")
+        self._best_step = -1
+        self._best_seen_eval_step = -1  # the last evaluation considered for best.ckpt
 
     @property
     def last_saved_step(self) -> int:
@@ -119,27 +128,72 @@ class EnvStepCheckpoint(L.Callback):
     def last_path(self) -> Path:
         return self.directory / "last.ckpt"
 
+    @property
+    def best_path(self) -> Path:
+        return self.directory / "best.ckpt"
+
     def save(self, trainer: L.Trainer, pl_module: Any) -> Path:
         """Checkpoint now (all ranks call this). Refuses after a non-finite loss."""
-        pl_module.check_finite()  # a NaN run must never overwrite the last good checkpoint
-        for logger in trainer.loggers:
-            logger.save()  # the rows up to this env step are on disk with the checkpoint
         step = pl_module.counters.total_env_steps
-        self._last_saved_step = step
-        final = self.directory / f"step_{step:09d}.ckpt"
-        if trainer.world_size > 1:
-            ddp.assert_ranks_in_sync(pl_module, env_step=step)
-        if trainer.global_rank > 0:
-            side = rank_sidecar(final, trainer.global_rank)
-            save_atomic(trainer.datamodule.state_dict(), side, last_good=rank_sidecar(self.last_path, trainer.global_rank))
-            _atomic_link(side, rank_sidecar(self.last_path, trainer.global_rank))
-        # rank 0 writes (RunDirCheckpointIO: through final.tmp, renamed); a barrier inside
-        trainer.save_checkpoint(final, weights_only=False)
+        self._last_saved_step = step  # before the write: its state records this step as saved
+        final = self._write(trainer, pl_module, self.directory / f"step_{step:09d}.ckpt")
+        self._link(trainer, final, self.last_path)
         if trainer.is_global_zero:
-            _atomic_link(final, self.last_path)
             self._prune()
         trainer.strategy.barrier("s2r_checkpoint")
         return final
+
+    def _write(self, trainer: L.Trainer, pl_module: Any, path: Path) -> Path:
+        pl_module.check_finite()  # a NaN run must never overwrite the last good checkpoint
+        for logger in trainer.loggers:
+            logger.save()  # the rows up to this env step are on disk with the checkpoint
+        if trainer.world_size > 1:
+            ddp.assert_ranks_in_sync(pl_module, env_step=pl_module.counters.total_env_steps)
+        if trainer.global_rank > 0:
+            save_atomic(trainer.datamodule.state_dict(), rank_sidecar(path, trainer.global_rank),
+                        last_good=rank_sidecar(self.last_path, trainer.global_rank))
+        # rank 0 writes (RunDirCheckpointIO: through path.tmp, renamed); a barrier inside
+        trainer.save_checkpoint(path, weights_only=False)
+        return path
+
+    @staticmethod
+    def _link(trainer: L.Trainer, src: Path, dst: Path) -> None:
+        """`dst` names `src`'s bytes (each rank its own sidecar)."""
+        if trainer.global_rank > 0:
+            _atomic_link(rank_sidecar(src, trainer.global_rank), rank_sidecar(dst, trainer.global_rank))
+        else:
+            _atomic_link(src, dst)
+
+    def _new_best(self, trainer: L.Trainer, pl_module: Any) -> bool:
+        """Whether an evaluation at this env step beats every earlier one (then recorded as the best
+        before any checkpoint of this step is written, so that checkpoint's state knows it). Every
+        rank reads the same broadcast evaluation, so every rank answers the same."""
+        metrics = trainer.callback_metrics
+        if not self.save_best or "eval/env_step" not in metrics:
+            return False
+        eval_step = int(metrics["eval/env_step"].item())
+        if eval_step != pl_module.counters.total_env_steps or eval_step == self._best_seen_eval_step:
+            return False  # no evaluation at this step
+        self._best_seen_eval_step = eval_step
+        value = float(metrics["eval/episode_return"].item())
+        if value <= self._best_return:
+            return False
+        self._best_return, self._best_step = value, eval_step
+        return True
+
+    def _save_best(self, trainer: L.Trainer, pl_module: Any, just_saved: Path | None) -> None:
+        """best.ckpt: a link to the checkpoint just written at the same env step, else its own write."""
+        if just_saved is not None:
+            self._link(trainer, just_saved, self.best_path)
+        else:
+            self._write(trainer, pl_module, self.best_path)
+        trainer.strategy.barrier("s2r_checkpoint_best")
+
+    def _step(self, trainer: L.Trainer, pl_module: Any, *, periodic: bool) -> None:
+        best = self._new_best(trainer, pl_module)
+        saved = self.save(trainer, pl_module) if periodic else None
+        if best:
+            self._save_best(trainer, pl_module, saved)
 
     def _prune(self) -> None:
         kept = sorted(self.directory.glob("step_*.ckpt"))
@@ -148,18 +202,25 @@ class EnvStepCheckpoint(L.Callback):
             for side in self.directory.glob(old.name + ".rank*"):
                 side.unlink()
 
+    def on_train_start(self, trainer: L.Trainer, pl_module: Any) -> None:
+        self._step(trainer, pl_module, periodic=False)  # the evaluation at env step 0
+
     def on_train_batch_end(self, trainer: L.Trainer, pl_module: Any, outputs: Any, batch: Any, batch_idx: int) -> None:
-        if crossed(pl_module.counters.total_env_steps, self._last_saved_step, self.every):
-            self.save(trainer, pl_module)
+        due = crossed(pl_module.counters.total_env_steps, self._last_saved_step, self.every)
+        self._step(trainer, pl_module, periodic=due)
 
     def on_train_end(self, trainer: L.Trainer, pl_module: Any) -> None:
         if pl_module.stop_requested:  # GracefulStop already checkpointed this step
             return
-        if self.save_on_end and pl_module.counters.total_env_steps != self._last_saved_step:
-            self.save(trainer, pl_module)
+        due = self.save_on_end and pl_module.counters.total_env_steps != self._last_saved_step
+        self._step(trainer, pl_module, periodic=due)
 
     def state_dict(self) -> dict[str, Any]:
-        return {"last_saved_step": self._last_saved_step}
+        return {"last_saved_step": self._last_saved_step, "best_return": self._best_return,
+                "best_step": self._best_step, "best_seen_eval_step": self._best_seen_eval_step}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self._last_saved_step = int(state["last_saved_step"])
+        self._best_return = float(state.get("best_return", float("-inf")))
+        self._best_step = int(state.get("best_step", -1))
+        self._best_seen_eval_step = int(state.get("best_seen_eval_step", -1))

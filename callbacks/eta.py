@@ -121,13 +121,15 @@ class EtaEstimator:
         return [iv for iv in self._intervals if not iv.warmup and iv.dt <= limit]
 
     def _keep_window(self) -> None:
-        """Forget the intervals older than the newest window_s seconds of counted time."""
-        limit, counted, keep = self._pause_limit(), 0.0, 0
+        """Forget the intervals older than the newest window_s seconds of counted time, keeping
+        at least min_intervals counted ones (reports spaced wider than the window still give a rate)."""
+        limit, counted, n, keep = self._pause_limit(), 0.0, 0, 0
         for i in range(len(self._intervals) - 1, -1, -1):
             iv = self._intervals[i]
             if not iv.warmup and iv.dt <= limit:
                 counted += iv.dt
-            if counted >= self.window_s:
+                n += 1
+            if counted >= self.window_s and n >= self.min_intervals:
                 keep = i
                 break
         for _ in range(keep):

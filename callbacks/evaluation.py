@@ -2,6 +2,13 @@
 
 Logs eval/episode_return (mean) and eval/episode_return_std against env_step, and writes a video
 of the first episode as an mp4 in the run directory and an animated GIF in TensorBoard.
+
+Each result also reaches Lightning as a callback metric on every rank (`eval/episode_return`,
+`eval/episode_return_std`, `eval/env_step`), so `ModelCheckpoint(monitor="eval/episode_return",
+mode="max")` works as usual. Lightning's `EarlyStopping` checks at epoch or validation ends, which
+an env-interaction stream (one epoch, no validation loop) never reaches before its budget is spent:
+every evaluation here counts as a validation end for it. `target_return` stops the run at the first
+evaluation whose mean return reaches it (the end-of-run checkpoint is written as usual).
 """
 
 from __future__ import annotations
@@ -13,6 +20,8 @@ from typing import Any
 
 import lightning as L
 import numpy as np
+import torch
+from lightning.pytorch.callbacks import EarlyStopping
 
 from s2r_lightning.counters import crossed
 
@@ -56,9 +65,11 @@ class Evaluation(L.Callback):
         video_dir: str | Path | None = None,
         video_fps: int = 30,
         csv_path: str | Path | None = None,
+        target_return: float | None = None,
     ) -> None:
         if every < 1 or episodes < 1:
             raise ValueError(f"eval.every ({every}) and eval.episodes ({episodes}) must be >= 1")
+        self.target_return = target_return
         self._make_env = make_env
         self.every = every
         self.episodes = episodes
@@ -152,18 +163,44 @@ class Evaluation(L.Callback):
         # RAD evaluates at step 0 too: every curve starts at the untrained policy.
         if pl_module.stop_requested:  # a signal arrived during setup: stop without evaluating
             return
-        if trainer.is_global_zero and pl_module.counters.total_env_steps == 0 and self._last_eval_step < 0:
-            self.evaluate(pl_module)
+        # every rank takes the same branch: the counters are in sync across ranks
+        if pl_module.counters.total_env_steps == 0 and self._last_eval_step < 0:
+            self._evaluate_and_publish(trainer, pl_module, stopping=True)
 
     def on_train_batch_end(self, trainer: L.Trainer, pl_module: Any, outputs: Any, batch: Any, batch_idx: int) -> None:
-        if trainer.is_global_zero and self._due(pl_module):
-            self.evaluate(pl_module)
+        if self._due(pl_module):
+            self._evaluate_and_publish(trainer, pl_module, stopping=True)
 
     def on_train_end(self, trainer: L.Trainer, pl_module: Any) -> None:
         if pl_module.stop_requested:  # interrupted: the resumed run evaluates on schedule
             return
-        if trainer.is_global_zero and pl_module.counters.total_env_steps != self._last_eval_step:
-            self.evaluate(pl_module)
+        if pl_module.counters.total_env_steps != self._last_eval_step:
+            self._evaluate_and_publish(trainer, pl_module, stopping=False)
+
+    def _evaluate_and_publish(self, trainer: L.Trainer, pl_module: Any, *, stopping: bool) -> None:
+        """Rank 0 plays the episodes; every rank gets the result as callback metrics and the same
+        stop decision (one broadcast per evaluation, off the hot path)."""
+        env_step = pl_module.counters.total_env_steps
+        result = self.evaluate(pl_module) if trainer.is_global_zero else {"mean": 0.0, "std": 0.0}
+        if trainer.world_size > 1:
+            result = trainer.strategy.broadcast(result, src=0)
+            self._last_eval_step = env_step
+        metrics = trainer.callback_metrics
+        metrics["eval/episode_return"] = torch.tensor(result["mean"])
+        metrics["eval/episode_return_std"] = torch.tensor(result["std"])
+        metrics["eval/env_step"] = torch.tensor(float(env_step))
+        if not stopping:
+            return
+        for callback in trainer.callbacks:
+            # Lightning's own check (patience, min_delta, DDP-wide decision), run where a validation
+            # end would run it; a test pins this use of its internal method to the Lightning release.
+            if isinstance(callback, EarlyStopping) and not callback._should_skip_check(trainer):
+                callback._run_early_stopping_check(trainer)
+        if self.target_return is not None and result["mean"] >= self.target_return:
+            if trainer.is_global_zero:
+                print(f"eval: return {result['mean']:.1f} at env step {env_step} reached eval.target_return="
+                      f"{self.target_return:g}: stopping", flush=True)
+            trainer.should_stop = True
 
     def state_dict(self) -> dict[str, Any]:
         # The eval env's own RNG (task randomness, backgrounds) is part of an exact resume.

@@ -37,10 +37,12 @@ eval:
   episodes: 10               # deterministic episodes per evaluation (RAD: 10)
   seed_offset: 100000        # eval env seed = seed + seed_offset (separate from training)
   video: true                # mp4 of the first episode in run_dir/videos + GIF in TensorBoard
+  target_return: null        # a number: stop at the first evaluation whose mean return reaches it
 
 checkpoint:
   every: 20000               # periodic checkpoint every this many ENV steps (and at the end)
   keep_last: 3               # step_*.ckpt files kept besides last.ckpt
+  save_best: false           # true: also best.ckpt, the state at the best evaluation so far (a full checkpoint)
 
 hydra:
   run:

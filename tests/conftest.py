@@ -10,7 +10,7 @@ import pytest
 INTEGRATION_MODULES = {
     "test_campaign", "test_console", "test_ddp", "test_evaluate", "test_faults", "test_policy",
     "test_requeue_signal", "test_resume", "test_resume_baselines", "test_sweeps", "test_training",
-    "test_wandb_logger", "test_threads", "test_smoke_slow",
+    "test_wandb_logger", "test_threads", "test_smoke_slow", "test_eval_control",
 }
 
 

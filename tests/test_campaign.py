@@ -13,8 +13,7 @@ import time
 from pathlib import Path
 
 import pytest
-from cfg import TINY
-from helpers import BENCHMARKS
+from helpers import BENCHMARKS, TINY
 
 from s2r_lightning import ledger
 from s2r_lightning.report import scan, summarise

@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from cfg import compose_cfg
+from helpers import compose_cfg
 from hydra import compose, initialize_config_dir
 
 from s2r_lightning import build

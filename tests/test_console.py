@@ -7,7 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from cfg import TINY
+from helpers import TINY
 
 
 def test_cli_prints_progress_eval_lines_and_a_summary(tmp_path: Path) -> None:
@@ -31,7 +31,7 @@ def test_cli_prints_progress_eval_lines_and_a_summary(tmp_path: Path) -> None:
 def test_eval_csv_tensorboard_hparams_and_no_counter_curves(tmp_path: Path) -> None:
     import csv
 
-    from cfg import compose_cfg
+    from helpers import compose_cfg
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
     from s2r_lightning.train import train

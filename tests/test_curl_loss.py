@@ -9,9 +9,8 @@ import math
 import numpy as np
 import pytest
 import torch
-from cfg import compose_cfg
+from helpers import compose_cfg, random_batch
 from helpers import perturb as _perturb
-from helpers import random_batch
 from torch import nn
 
 from s2r_lightning.config import ConfigError, validate

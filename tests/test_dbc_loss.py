@@ -8,9 +8,8 @@ import math
 
 import pytest
 import torch
-from cfg import compose_cfg
+from helpers import compose_cfg, random_batch
 from helpers import perturb as _perturb
-from helpers import random_batch
 from omegaconf import OmegaConf
 from torch import nn
 

@@ -10,7 +10,7 @@ import time
 from pathlib import Path
 
 import torch
-from cfg import TINY
+from helpers import TINY
 
 from s2r_lightning.compare import first_difference, metric_rows
 

@@ -81,6 +81,18 @@ def test_the_rate_follows_a_change_of_speed_within_the_window() -> None:
     assert est.rate() == pytest.approx(4.0)
 
 
+def test_reports_spaced_wider_than_the_window_still_give_a_rate() -> None:
+    """logger.progress_every_s=300 (batch logs) against a 120 s window: the window keeps the
+    newest min_intervals intervals, however long."""
+    est = EtaEstimator(BUDGET, window_s=120.0, min_intervals=3)
+    est.start(0.0, 20_000, 19_000)
+    t, steps, updates = report(est, 0.0, 20_000, 19_000, n=4, dt=300.0, rate=4.0)
+    assert est.rate() == pytest.approx(4.0)
+    assert est.eta().seconds == pytest.approx((BUDGET - steps) / 4.0)
+    report(est, t, steps, updates, n=3, dt=300.0, rate=2.0)
+    assert est.rate() == pytest.approx(2.0)  # only the newest three: the old speed is gone
+
+
 def test_reports_at_the_same_instant_and_before_start() -> None:
     est = EtaEstimator(BUDGET)
     assert est.eta() == Eta(None)

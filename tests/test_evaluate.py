@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 import torch
-from cfg import TINY, compose_cfg
+from helpers import TINY, compose_cfg
 
 from s2r_lightning import build
 from s2r_lightning.module import SACModule

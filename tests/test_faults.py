@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 import torch
-from cfg import TINY
+from helpers import TINY
 
 from s2r_lightning import rundir
 
@@ -156,7 +156,7 @@ def test_a_full_disk_at_a_checkpoint_stops_with_the_path_and_keeps_the_last_good
     import errno
 
     import s2r_lightning.callbacks.checkpoint as ck
-    from cfg import compose_cfg
+    from helpers import compose_cfg
 
     from s2r_lightning.errors import ResourceError
     from s2r_lightning.train import train
@@ -298,7 +298,7 @@ def test_budget_not_a_multiple_of_the_action_repeat_is_said(tmp_path: Path) -> N
     ],
 )
 def test_bad_values_are_refused_before_anything_runs(overrides: list[str], key: str) -> None:
-    from cfg import compose_cfg
+    from helpers import compose_cfg
 
     from s2r_lightning.config import ConfigError, validate
 
@@ -348,7 +348,7 @@ def _media_dir(tmp_path: Path, kind: str, bad: bytes | None) -> Path:
 @pytest.mark.parametrize("bad", [b"", b"\x89PNG\r\n\x1a\n truncated", b"not media at all"], ids=["empty", "truncated", "garbage"])
 @pytest.mark.parametrize("split", ["source_dir", "eval_source_dir"])
 def test_a_bad_background_file_is_named_before_the_run_starts(tmp_path: Path, kind: str, bad: bytes, split: str) -> None:
-    from cfg import compose_cfg
+    from helpers import compose_cfg
 
     from s2r_lightning import build
 
@@ -429,7 +429,7 @@ def test_a_checkpoint_from_before_a_new_setting_resumes_with_a_notice(finished: 
 
 
 def test_the_lock_is_released_when_train_returns(tmp_path: Path) -> None:
-    from cfg import compose_cfg
+    from helpers import compose_cfg
 
     from s2r_lightning.train import train
 

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from cfg import TINY, compose_cfg
+from helpers import TINY, compose_cfg
 
 from s2r_lightning import build, load_policy
 from s2r_lightning.export import main as export_main

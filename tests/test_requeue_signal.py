@@ -20,8 +20,7 @@ from typing import Any
 
 import pytest
 import torch
-from cfg import TINY, compose_cfg
-from helpers import interrupt_after_first_checkpoint
+from helpers import TINY, compose_cfg, interrupt_after_first_checkpoint
 from s2r_lightning.callbacks.graceful_stop import EarlySignals, GracefulStop
 
 pytestmark = pytest.mark.skipif(not hasattr(signal, "SIGUSR2"), reason="no SIGUSR2 on this platform")

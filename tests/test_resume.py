@@ -9,8 +9,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from cfg import TINY
-from helpers import interrupt_after_first_checkpoint
+from helpers import TINY, interrupt_after_first_checkpoint
 
 from s2r_lightning.compare import first_difference, metric_rows
 

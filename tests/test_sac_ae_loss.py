@@ -366,7 +366,7 @@ def test_bad_batch_shape_raises() -> None:
 
 
 def test_from_config_reads_the_aux_keys() -> None:
-    from cfg import compose_cfg
+    from helpers import compose_cfg
     from omegaconf import OmegaConf
 
     sizes = {"obs_shape": (C, HW, HW), "feature_dim": F, "action_dim": 2}

@@ -13,7 +13,7 @@ import typing
 from pathlib import Path
 
 import pytest
-from cfg import compose_cfg
+from helpers import compose_cfg
 from hydra import compose, initialize_config_dir
 from hydra.errors import ConfigCompositionException
 from omegaconf import MISSING, OmegaConf

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 import torch
-from cfg import TINY, compose_cfg
+from helpers import TINY, compose_cfg
 
 from s2r_lightning.train import train
 

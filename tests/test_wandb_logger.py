@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from cfg import TINY
+from helpers import TINY
 
 wandb = pytest.importorskip("wandb")
 

@@ -166,6 +166,79 @@ def storage_kind(cfg: DictConfig, device: torch.device) -> str:
     return kind
 
 
+def _local_ranks(cfg: DictConfig, device: torch.device) -> int:
+    """Processes (each with its own buffer) this run starts on this machine."""
+    devices = cfg.trainer.devices
+    if isinstance(devices, int):
+        return devices
+    return torch.cuda.device_count() if device.type == "cuda" else 1
+
+
+def replay_slots_filled(cfg: DictConfig, env: Any, world_size: int) -> int:
+    """Slots one rank's buffer fills over the whole run (its policy steps plus one reset frame per
+    episode), at most replay.capacity: a RAM buffer's pages are mapped lazily, so this, not the
+    capacity, is the memory the run comes to use."""
+    repeat = int(env.action_repeat)
+    steps = int(cfg.steps) // (world_size * repeat)
+    per_episode = max(1, int(getattr(env, "max_policy_steps", 0) or int(cfg.env.episode_length) // repeat))
+    episodes = -(-steps // per_episode) + 1
+    return min(int(cfg.replay.capacity), steps + episodes)
+
+
+def check_replay_fits(cfg: DictConfig, env: Any, *, device: torch.device) -> None:
+    """Refuse, before anything is written, a replay the machine cannot hold: RAM for storage ram
+    (and the host copy a checkpoint of a device buffer makes), free disk under run_dir for memmap,
+    free memory on the GPU for device. ResourceError, one line: what is needed, what is there,
+    what to change. Any of the readers answering None (not Linux, no GPU) skips that check."""
+    from s2r_lightning.data import storage as st
+    from s2r_lightning.data.replay import METADATA_BYTES_PER_SLOT
+    from s2r_lightning.errors import ResourceError, free_bytes, gib, nearest_existing
+
+    kind = storage_kind(cfg, device)
+    label = kind if str(cfg.replay.storage) == kind else f"{cfg.replay.storage} ({kind} here)"
+    pixels = len(env.observation_shape) == 3
+    shape = dict(capacity=int(cfg.replay.capacity), frame_shape=tuple(env.frame_shape),
+                 frame_dtype=np.dtype(np.uint8 if pixels else np.float32), action_dim=int(np.prod(env.action_shape)))
+    capacity = shape["capacity"]
+    per_slot = st.slot_bytes(shape["frame_shape"], shape["frame_dtype"], shape["action_dim"])
+    local = _local_ranks(cfg, device)
+    world = local * int(cfg.trainer.num_nodes)
+    filled = replay_slots_filled(cfg, env, world)
+    ranks = f" x {local} ranks" if local > 1 else ""
+    fix = "a smaller replay.capacity=, or a machine with more memory"
+    if kind == "memmap":  # every rank's files lie in run_dir/replay/, each reserved in full
+        need = sum(st.memmap_new_bytes(Path(cfg.run_dir) / "replay" / f"rank_{r}", **shape) for r in range(world))
+        where = nearest_existing(cfg.run_dir)
+        free = free_bytes(str(where)) if need else 0
+        if need > free:
+            raise ResourceError(
+                f"replay.storage=memmap: the replay needs {gib(need)} of disk ({capacity} frame slots of {per_slot} B"
+                f"{f' x {world} ranks' if world > 1 else ''}) but {str(where)!r} has {gib(free)} free; allowed: free "
+                "disk space, a run_dir on another disk, a smaller replay.capacity=, or replay.storage=ram"
+            )
+        return
+    if kind == "device":
+        free_dev = st.device_memory_free(device)  # rank 0's device; the others are alike
+        need_dev = capacity * (per_slot - 8)  # frames and actions, allocated in full up front
+        if free_dev is not None and need_dev > free_dev:
+            raise ResourceError(
+                f"replay.storage={label}: the replay needs {gib(need_dev)} on {device} ({capacity} frame slots "
+                f"of {per_slot - 8} B) but {gib(free_dev)} is free there; allowed: replay.storage=ram or "
+                f"replay.storage=memmap, {fix}"
+            )
+    # host RAM: the slots filled, and a checkpoint's copy of them (a device buffer: only the copy)
+    copies = 2 if kind == "ram" else 1
+    need = local * (filled * per_slot * copies + capacity * (8 + METADATA_BYTES_PER_SLOT))
+    available = st.memory_available()
+    if available is not None and need > available:
+        held = "held twice while a checkpoint copies them" if kind == "ram" else "copied to the host by each checkpoint"
+        raise ResourceError(
+            f"replay.storage={label}: the replay needs {gib(need)} of memory ({filled} frame slots of {per_slot} B"
+            f"{ranks}, {held}) but {gib(available)} is available; allowed: replay.storage=memmap (frames on disk "
+            f"in run_dir), {fix}"
+        )
+
+
 def buffer(cfg: DictConfig, env: Any, *, device: torch.device, rank: int, seed: int) -> FrameReplayBuffer:
     kind = storage_kind(cfg, device)
     pixels = len(env.observation_shape) == 3

@@ -59,9 +59,50 @@ if not OmegaConf.has_resolver("s2r_or"):
     OmegaConf.register_new_resolver("s2r_or", _first_set)
 
 
-def group_options(group: str) -> list[str]:
-    """The selectable files of a config group (names starting with _ are internal bases)."""
-    return sorted(p.stem for p in (CONF_DIR / group).glob("*.yaml") if not p.stem.startswith("_"))
+def group_options(group: str, config_dir: Path | None = None) -> list[str]:
+    """The selectable files of a config group (names starting with _ are internal bases), with
+    those of a user's `--config-dir`."""
+    dirs = [CONF_DIR] if config_dir is None else [CONF_DIR, config_dir]
+    return sorted({p.stem for d in dirs for p in (d / group).glob("*.yaml") if not p.stem.startswith("_")})
+
+
+#: Hydra's options that take a value (the next word, or `--option=value`): not overrides
+VALUE_FLAGS = ("--config-dir", "-cd", "--config-path", "-cp", "--config-name", "-cn", "--cfg", "-c",
+               "--package", "-p", "--experimental-rerun")
+CONFIG_DIR_FLAGS = ("--config-dir", "-cd")
+
+
+def user_config_dir(argv: Sequence[str]) -> Path | None:
+    """The directory of `--config-dir DIR` / `--config-dir=DIR` / `-cd DIR` (the last one, as
+    Hydra takes it), or None. ConfigError when it is not a directory, or when a file of it has the
+    name of one of the project's own: Hydra's search path puts conf/ first, so that file would be
+    ignored without a word."""
+    found: str | None = None
+    args = list(argv)
+    for i, arg in enumerate(args):
+        flag, eq, value = arg.partition("=")
+        if flag in CONFIG_DIR_FLAGS:
+            if not eq:
+                if i + 1 >= len(args):
+                    raise ConfigError(f"{flag} needs a directory; allowed: {flag} DIR (a directory of group folders "
+                                      "such as agent/ and task/ holding YAML files)")
+                value = args[i + 1]
+            found = value
+    if found is None:
+        return None
+    path = Path(found).expanduser()
+    if not path.is_dir():
+        raise ConfigError(f"--config-dir={found!r} is not a directory; allowed: a directory of group folders "
+                          "(agent/, task/, setting/, ...) holding YAML files")
+    for own in sorted(CONF_DIR.rglob("*.yaml")):  # conf/ is small; the user's directory may not be
+        rel = own.relative_to(CONF_DIR)
+        f = path / rel
+        if f.is_file():
+            group, name = (rel.parent.as_posix(), rel.stem) if rel.parent != Path(".") else ("", rel.stem)
+            what = f"the project's {group}={name}" if group else "the project's root config"
+            raise ConfigError(f"--config-dir: {str(f)!r} has the name of {what}, which Hydra would use instead; "
+                              "allowed: another file name (e.g. my_" + rel.name + ")")
+    return path.resolve()
 
 
 #: group options that exist for the machinery, not to be chosen by name
@@ -87,21 +128,35 @@ def help_text() -> str:
         lines.append(f"  {group:8s} {', '.join(options)}{extra}")
     lines += ["", "Any key can be overridden (agent.batch_size=256, steps=500000); every key is commented in",
               f"{CONF_DIR}. Print the resolved config: --cfg job. Hydra's own help: --hydra-help.",
+              "Files of your own: --config-dir DIR, then DIR/agent/NAME.yaml is agent=NAME (any group).",
               "Units: steps / eval.every / checkpoint.every in ENV steps; agent.init_steps in POLICY steps."]
     return "\n".join(lines)
 
 
 def preprocess_argv(argv: Sequence[str]) -> list[str]:
-    """Check group choices; map `task=<domain_task>` without a file to `task=generic task.name=...`;
-    `key=value` overrides as `schema.check_override` has them."""
+    """Check group choices (a `--config-dir`'s files among them); map `task=<domain_task>` without
+    a file to `task=generic task.name=...`; `key=value` overrides as `schema.check_override` has
+    them. Hydra's own options and their values pass unchanged."""
+    config_dir = user_config_dir(argv)
     out: list[str] = []
+    takes_value, dir_value = False, False
     for arg in argv:
+        if takes_value:  # the value of a Hydra option (a path, a config name), not an override
+            # the directory as checked here (~ expanded, absolute): Hydra reads the same one
+            out.append(str(config_dir) if dir_value else arg)
+            takes_value = False
+            continue
+        if arg.startswith("-"):
+            flag, eq, _ = arg.partition("=")
+            takes_value, dir_value = arg in VALUE_FLAGS, flag in CONFIG_DIR_FLAGS
+            out.append(f"{flag}={config_dir}" if dir_value and eq else arg)
+            continue
         m = re.fullmatch(r"(\+{0,2})(task|agent|setting|trainer|logger|preset)=(.*)", arg)
         if not m:
             out.append(_schema.check_override(arg))  # strict booleans; steps=1e5 -> steps=100000
             continue
         group, value = m.group(2), m.group(3)
-        options = group_options(group)
+        options = group_options(group, config_dir)
         if value in options:
             out.append(arg)
             continue
@@ -121,7 +176,8 @@ def preprocess_argv(argv: Sequence[str]) -> list[str]:
                 raise ConfigError(str(err)) from None
             out += ["task=generic", f"task.name={value}"]
             continue
-        raise ConfigError(f"{group}={value!r} is not a known {group}; allowed: {', '.join(options)}")
+        raise ConfigError(f"{group}={value!r} is not a known {group}; allowed: {', '.join(options)}, "
+                          f"or a file of your own, DIR/{group}/{value}.yaml, with --config-dir DIR")
     return out
 
 
@@ -175,8 +231,10 @@ def validate(cfg: DictConfig) -> None:
             f"seed={seed} is invalid with eval.seed_offset={offset} and {ranks} rank(s): derived seeds reach {top}; "
             f"allowed: seed + eval.seed_offset and seed + {RANK_SEED_STRIDE} x (ranks - 1) below 2**32"
         )
-    for key in ("eval.video", "allow_config_change", "trainer.deterministic", "agent.share_next_crop",
-                "logger.tensorboard", "logger.csv", "logger.progress"):
+    check(cfg, "eval.target_return", lambda v: v is None or num(v),
+          "null or a finite number (a mean evaluation return)")
+    for key in ("checkpoint.save_best", "eval.video", "allow_config_change", "trainer.deterministic",
+                "agent.share_next_crop", "logger.tensorboard", "logger.csv", "logger.progress"):
         check(cfg, key, boolean, "true or false")
     check(cfg, "logger.progress_every_s", pos_float, "a finite number of seconds > 0")
     check(cfg, "checkpoint.every", int_at_least(1), "an integer >= 1 (env steps)")

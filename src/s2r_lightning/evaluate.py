@@ -71,10 +71,22 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         p.error("--episodes and --upscale must be >= 1, --seed-offset >= 0")
 
     from s2r_lightning import build, rundir
+    from s2r_lightning.errors import ConfigError, ResourceError, check_writable_dir, os_error
+
+    def fail(err: Exception) -> None:
+        print(f"error: {err}", file=sys.stderr)
+        raise SystemExit(1 if isinstance(err, ResourceError) else 2) from None
 
     if not rundir.loadable(a.ckpt):
         print(f"error: not a checkpoint: {a.ckpt}; allowed: a checkpoint written by s2r-lightning", file=sys.stderr)
         raise SystemExit(2)
+    video_dir = a.out or a.ckpt.resolve().parent.parent / "videos"
+    video_flag = f"--out={str(a.out)!r}" if a.out else f"the video folder {str(video_dir)!r} (no --out)"
+    if a.video:  # before the episodes: an unwritable folder is said at once, not after the run
+        try:
+            check_writable_dir(video_flag, video_dir)
+        except ConfigError as err:
+            fail(err)
     module = build.load_module(a.ckpt)
     module.eval()
     cfg = evaluation_config(module.run_config, a.setting)
@@ -95,10 +107,12 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     if record:
         from s2r_lightning.callbacks.evaluation import write_mp4
 
-        out = a.out or a.ckpt.resolve().parent.parent / "videos"
-        video = out / f"evaluate_{a.ckpt.stem}_{cfg.setting.name}.mp4"
+        video = video_dir / f"evaluate_{a.ckpt.stem}_{cfg.setting.name}.mp4"
         big = [np.kron(f, np.ones((a.upscale, a.upscale, 1), dtype=np.uint8)) for f in frames]
-        write_mp4(video, big, fps=30)
+        try:
+            write_mp4(video, big, fps=30)
+        except OSError as err:  # a full disk, or the folder changed since the check
+            fail(os_error(video_flag, err))
     counters = module.counters.state_dict()
     print(f"{cfg.task.name} / {cfg.agent.name} / trained on {module.run_config['setting']['name']}, evaluated on "
           f"{cfg.setting.name}: {mean:.1f} +- {std:.1f} over {a.episodes} episodes "

@@ -27,6 +27,7 @@ def main(argv: list[str] | None = None) -> dict[str, object]:
     import torch
 
     from s2r_lightning import build, rundir
+    from s2r_lightning.errors import ConfigError, ResourceError, check_writable_dir, os_error
     from s2r_lightning.policy import export_dict
 
     def fail(msg: str) -> None:
@@ -41,6 +42,10 @@ def main(argv: list[str] | None = None) -> dict[str, object]:
         fail(f"--out={str(a.out)!r} is a directory; allowed: a file path")
     if not a.out.parent.is_dir():
         fail(f"--out={str(a.out)!r}: the folder {str(a.out.parent)!r} does not exist")
+    try:
+        check_writable_dir(f"--out={str(a.out)!r}", a.out.parent)  # read-only, no permission
+    except ConfigError as err:
+        fail(str(err))
     module = build.load_module(a.ckpt)
     data = export_dict(module, with_critic=a.with_critic)
     tmp = a.out.with_name(a.out.name + ".tmp")
@@ -49,7 +54,13 @@ def main(argv: list[str] | None = None) -> dict[str, object]:
         tmp.replace(a.out)  # a kill leaves the old file or the whole new one
     except OSError as err:
         tmp.unlink(missing_ok=True)
-        fail(f"--out={str(a.out)!r} cannot be written: {err.strerror}")
+        reason = os_error(f"--out={str(a.out)!r}", err)
+        print(f"error: {reason}", file=sys.stderr)
+        raise SystemExit(1 if isinstance(reason, ResourceError) else 2) from None
+    except RuntimeError as err:  # torch's own file writer: a file it cannot open or a failed write
+        tmp.unlink(missing_ok=True)
+        first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
+        fail(f"--out={str(a.out)!r} cannot be written ({first}); allowed: a writable path with free space")
     size = a.out.stat().st_size
     counters = data["counters"]
     env_step = int(counters["env_steps"]) * int(counters.get("world_size", 1))

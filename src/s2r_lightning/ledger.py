@@ -29,6 +29,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from s2r_lightning.budget import final_step
+
 RUN_JSON = "run.json"
 SOURCES = ("run", "transcribed", "reference_implementation")
 
@@ -89,7 +91,7 @@ def machine() -> dict[str, Any]:
     return info
 
 
-def _eval_rows(path: Path) -> list[dict[str, Any]]:
+def eval_rows(path: Path) -> list[dict[str, Any]]:
     if not path.is_file():
         return []
     with path.open(newline="") as f:
@@ -117,8 +119,9 @@ def max_env_step(metrics: Path) -> float:
     return steps
 
 
-def _rate_and_wall(run_dir: Path) -> tuple[float | None, float | None]:
-    """(wall seconds of training summed over resumed segments, env steps per wall second)."""
+def training_wall(run_dir: Path) -> tuple[float | None, float]:
+    """(wall seconds of training summed over resumed segments, the last env step) from a run's
+    metrics.csv; (None, 0) without one."""
     wall, steps = None, 0.0
     metrics = run_dir / "metrics.csv"
     if metrics.is_file():
@@ -128,6 +131,12 @@ def _rate_and_wall(run_dir: Path) -> tuple[float | None, float | None]:
                     wall = max(wall or 0.0, float(row["perf/elapsed_s"]))
                 if row.get("env_step"):
                     steps = max(steps, float(row["env_step"]))
+    return wall, steps
+
+
+def _rate_and_wall(run_dir: Path) -> tuple[float | None, float | None]:
+    """(wall seconds of training, env steps per wall second)."""
+    wall, steps = training_wall(run_dir)
     return wall, (steps / wall if wall else None)
 
 
@@ -141,7 +150,7 @@ def record(run_dir: Path, root: Path, key: Key, *, command: list[str], overrides
 
     run_dir = Path(run_dir)
     cfg = OmegaConf.load(run_dir / "config.yaml")
-    evals = _eval_rows(run_dir / "eval.csv")
+    evals = eval_rows(run_dir / "eval.csv")
     if not evals:
         raise ValueError(f"{run_dir}: no eval.csv rows: not a finished run")
     last = evals[-1]
@@ -180,7 +189,7 @@ def entries(root: Path) -> list[Entry]:
         if meta_path.parent.name.endswith(".tmp"):
             continue  # a write a kill interrupted
         meta = json.loads(meta_path.read_text())
-        out.append(Entry(meta_path.parent, meta, _eval_rows(meta_path.parent / "eval.csv")))
+        out.append(Entry(meta_path.parent, meta, eval_rows(meta_path.parent / "eval.csv")))
     return out
 
 
@@ -189,6 +198,6 @@ def find(root: Path, key: Key, budget: int, precision: str | None = None) -> Ent
     for e in entries(root):
         if e.key != key or (precision is not None and e.meta.get("precision") != precision):
             continue
-        if e.env_steps >= budget // int(e.meta.get("action_repeat", 1)) * int(e.meta.get("action_repeat", 1)):
+        if e.env_steps >= final_step(budget, int(e.meta.get("action_repeat", 1))):
             return e
     return None

@@ -283,7 +283,13 @@ def write_block(path: Path, name: str, lines: list[str]) -> None:
         raise SystemExit(f"error: {path} has no '{begin}' ... '{end}' block to write into")
     head, rest = text.split(begin, 1)
     tail = rest.split(end, 1)[1]
-    path.write_text(head + begin + "\n" + "\n".join(lines).strip("\n") + "\n" + end + tail)
+    # through a temporary file: a failed write (a full disk) leaves the document as it was
+    tmp = path.with_name(path.name + ".tmp")
+    try:
+        tmp.write_text(head + begin + "\n" + "\n".join(lines).strip("\n") + "\n" + end + tail)
+        tmp.replace(path)
+    finally:
+        tmp.unlink(missing_ok=True)
 
 
 def mean_se_curve(curves: list[dict[float, float]], xs: list[float]) -> tuple[Any, Any]:
@@ -462,11 +468,21 @@ def main(argv: list[str] | None = None) -> None:
     a = p.parse_args(argv)
     if not a.runs.is_dir():
         raise SystemExit(f"error: RUNS={a.runs} is not a directory")
-    for flag, f in (("--docs", a.docs), ("--summary", a.summary)):
-        if f is not None and not f.is_file():
-            raise SystemExit(f"error: {flag}={f} is not a file")
-    result = report(a.runs, a.out or a.runs / "report", sorted(a.columns), reps=a.reps, docs=a.docs,
-                    summary_into=a.summary)
+    from s2r_lightning.errors import ConfigError, check_writable_dir, os_error
+
+    out = a.out or a.runs / "report"
+    try:  # before the bootstrap: an output that cannot be written is said at once
+        check_writable_dir(f"--out={str(out)!r}" if a.out else f"the report folder {str(out)!r} (no --out)", out)
+        for flag, f in (("--docs", a.docs), ("--summary", a.summary)):
+            if f is not None and not f.is_file():
+                raise ConfigError(f"{flag}={str(f)!r} is not a file; allowed: a Markdown file with the block to fill")
+            if f is not None:
+                check_writable_dir(f"{flag}={str(f)!r}", f.parent)  # it is replaced through a temporary file
+        result = report(a.runs, out, sorted(a.columns), reps=a.reps, docs=a.docs, summary_into=a.summary)
+    except ConfigError as err:
+        raise SystemExit(f"error: {err}") from None
+    except OSError as err:  # a full disk, or a folder that changed since the check
+        raise SystemExit(f"error: {os_error('report', err)}") from None
     print("\n".join(table_lines(result["summary"], sorted(a.columns))))
     print(f"report: {result['report']}")
     print(json.dumps(result, default=str))

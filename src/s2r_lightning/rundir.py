@@ -9,6 +9,8 @@
   refusal; `resume=auto` continues from the newest loadable checkpoint and otherwise starts
   afresh, so a cluster requeue always makes progress.
 - `clean_orphans(dir)`: temporary checkpoint files a killed write left behind.
+- `create(run_dir)`: make the directory, or refuse in one line (a file in the way, read-only,
+  no permission, a full disk) before anything is created.
 """
 
 from __future__ import annotations
@@ -19,6 +21,8 @@ import os
 import shutil
 from dataclasses import dataclass
 from pathlib import Path
+
+from s2r_lightning.errors import check_writable_dir, os_error
 
 LOCK_NAME = ".lock"
 #: what a run writes into its directory (besides the lock and checkpoints)
@@ -38,7 +42,10 @@ class RunDirLock:
         self._fd: int | None = None
 
     def acquire(self) -> None:
-        fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+        except OSError as err:  # read-only, not ours, a full disk: one line, not a traceback
+            raise os_error(f"run_dir={str(self.path.parent)!r}", err) from None
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError as err:
@@ -58,6 +65,26 @@ class RunDirLock:
         if self._fd is not None:
             os.close(self._fd)  # closing the descriptor drops the flock
             self._fd = None
+
+
+def create(run_dir: Path) -> None:
+    """Make `run_dir` (and its parents), or refuse in one line naming the path and what to do:
+    a file in its place or above it, a read-only filesystem, no permission, a full disk. Checked
+    first, so a refused run creates nothing; an existing file is never replaced."""
+    what = f"run_dir={str(run_dir)!r}"
+    check_writable_dir(what, run_dir)
+    try:
+        run_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise os_error(what, err) from None
+
+
+def write_text(run_dir: Path, name: str, text: str) -> None:
+    """`run_dir/name` := text; a failed write is one line naming the file (ConfigError or ResourceError)."""
+    try:
+        (run_dir / name).write_text(text)
+    except OSError as err:
+        raise os_error(f"run_dir={str(run_dir)!r}", err) from None
 
 
 def loadable(path: Path) -> bool:

@@ -141,12 +141,14 @@ class EvalSchema:
     episodes: int = MISSING
     seed_offset: int = MISSING
     video: bool = MISSING
+    target_return: float | None = MISSING
 
 
 @dataclass
 class CheckpointSchema:
     every: int = MISSING
     keep_last: int = MISSING
+    save_best: bool = MISSING
 
 
 @dataclass
@@ -313,6 +315,21 @@ def _did_you_mean(cause: OmegaConfBaseException, full_key: str) -> str:
     return f" (did you mean {parent + '.' if parent else ''}{close[0]}?)" if close else ""
 
 
+def _config_file(name: str) -> str:
+    """Where Hydra read the config `name` (`agent/typo`): `conf/agent/typo.yaml` for a file of the
+    primary config directory, else its path (a user's --config-dir). Asks the search path of the
+    Hydra instance composing (the CLI's, or a `with initialize_config_dir(...)` block's)."""
+    from hydra.core.global_hydra import GlobalHydra
+
+    gh = GlobalHydra.instance()
+    if gh.is_initialized():
+        for source in gh.config_loader().get_sources():
+            if source.provider in ("hydra", "schema") or source.scheme() != "file" or not source.is_config(name):
+                continue
+            return f"conf/{name}.yaml" if source.provider == "main" else f"{source.path}/{name}.yaml"
+    return f"conf/{name}.yaml"
+
+
 def composition_error(err: BaseException) -> Exception | None:
     """The one-line ConfigError for a Hydra composition error caused by the schema (a value of
     the wrong type, an unknown key), or None for anything else."""
@@ -324,8 +341,8 @@ def composition_error(err: BaseException) -> Exception | None:
         return None
     where = ""
     in_file = re.match(r"In '([^']+)'", str(err))
-    if in_file:  # a file of conf/ does not fit the schema (not a command-line override)
-        where = f" (in conf/{in_file.group(1)}.yaml)"
+    if in_file:  # a config file does not fit the schema (not a command-line override)
+        where = f" (in {_config_file(in_file.group(1))})"
     override = re.match(r"Error merging override \+{0,2}([\w.]+)=", str(err))
     over_key = override.group(1) if override else full_key
     if isinstance(cause, ValidationError):

@@ -10,11 +10,13 @@ from __future__ import annotations
 import logging
 import sys
 import warnings
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import lightning as L
 import numpy as np
+from lightning.pytorch.callbacks import ModelCheckpoint
 from omegaconf import DictConfig, OmegaConf
 
 from s2r_lightning import build, precision, rundir, threads
@@ -169,7 +171,9 @@ def _trainer(cfg: DictConfig, callbacks: list[L.Callback], resume_step: int | No
             # Always 32-true for Lightning: the module applies its narrower bf16 policy itself
             # (encoder only, s2r_lightning.precision); Lightning's plugin would autocast the MLPs.
             strategy=_strategy(t), precision="32-true", deterministic=t.deterministic,
-            logger=loggers or False, callbacks=callbacks, enable_checkpointing=False,
+            # Lightning's own ModelCheckpoint only where a caller passes one (ours counts env steps)
+            logger=loggers or False, callbacks=callbacks,
+            enable_checkpointing=any(isinstance(c, ModelCheckpoint) for c in callbacks),
             plugins=[RunDirCheckpointIO(last_good=Path(cfg.run_dir) / "checkpoints" / "last.ckpt")],
             enable_progress_bar=False, enable_model_summary=False, num_sanity_val_steps=0,
             limit_val_batches=0, log_every_n_steps=1, default_root_dir=cfg.run_dir,
@@ -179,12 +183,16 @@ def _trainer(cfg: DictConfig, callbacks: list[L.Callback], resume_step: int | No
         raise ConfigError(f"trainer: {first}") from None
 
 
-def train(cfg: DictConfig) -> dict[str, Any]:
-    """Run (or resume) one training run; return its final counters and evaluation history."""
+def train(cfg: DictConfig, callbacks: Sequence[L.Callback] = ()) -> dict[str, Any]:
+    """Run (or resume) one training run; return its final counters, evaluation history and the
+    last evaluation's mean return (`final_return`, None if the run stopped before evaluating).
+
+    `callbacks`: Lightning callbacks added to the project's own (e.g. `ModelCheckpoint` or
+    `EarlyStopping` monitoring `eval/episode_return`), after them in hook order."""
     early = EarlySignals()
     early.install()  # before anything is written: a SIGTERM from here on stops cleanly
     try:
-        return _train(cfg, early)
+        return _train(cfg, early, list(callbacks))
     finally:
         try:
             early.restore()  # may call a launcher's own handler (submitit's requeue raises SystemExit)
@@ -193,7 +201,7 @@ def train(cfg: DictConfig) -> dict[str, Any]:
                 _LOCKS.pop().release()
 
 
-def _train(cfg: DictConfig, early: EarlySignals) -> dict[str, Any]:
+def _train(cfg: DictConfig, early: EarlySignals, extra_callbacks: list[L.Callback]) -> dict[str, Any]:
     validate(cfg)
     try:
         threads.apply(cfg.trainer.threads, local_ranks=_cpu_ranks(cfg.trainer))
@@ -236,12 +244,13 @@ def _train(cfg: DictConfig, early: EarlySignals) -> dict[str, Any]:
 
     run_dir = Path(cfg.run_dir)
     checkpoint = EnvStepCheckpoint(run_dir / "checkpoints", every=int(cfg.checkpoint.every),
-                                   keep_last=int(cfg.checkpoint.keep_last))
+                                   keep_last=int(cfg.checkpoint.keep_last), save_best=bool(cfg.checkpoint.save_best))
     evaluation = Evaluation(
         lambda: build.make_env(cfg, seed=int(cfg.seed) + int(cfg.eval.seed_offset), split="eval"),
         every=int(cfg.eval.every), episodes=int(cfg.eval.episodes),
         video_dir=run_dir / "videos" if cfg.eval.video else None,
         csv_path=run_dir / "eval.csv" if cfg.logger.csv else None,
+        target_return=None if cfg.eval.target_return is None else float(cfg.eval.target_return),
     )
     callbacks: list[L.Callback] = []
     if cfg.logger.progress:
@@ -250,11 +259,13 @@ def _train(cfg: DictConfig, early: EarlySignals) -> dict[str, Any]:
     beta = build.beta_callback(cfg)
     if beta is not None:
         callbacks.append(beta)
-    callbacks += [evaluation, checkpoint, GracefulStop(checkpoint, early)]
+    callbacks += [evaluation, checkpoint, GracefulStop(checkpoint, early), *extra_callbacks]
     trainer = _trainer(cfg, callbacks, resume_step)
 
+    if _process_rank() == 0:  # the replay must fit this machine's memory / disk: refused before any write
+        build.check_replay_fits(cfg, first_env, device=_device(cfg.trainer))
     # Only now, with everything built and checked, does the run touch the disk.
-    run_dir.mkdir(parents=True, exist_ok=True)
+    rundir.create(run_dir)  # or one line: a file in the way, read-only, no permission, no space
     if _process_rank() == 0:
         lock = rundir.RunDirLock(run_dir)
         try:
@@ -272,7 +283,7 @@ def _train(cfg: DictConfig, early: EarlySignals) -> dict[str, Any]:
         if start.abandon:
             rundir.abandon_outputs(run_dir)
         if ckpt_path is None:
-            (run_dir / "config.yaml").write_text(build.resolved_yaml(cfg))
+            rundir.write_text(run_dir, "config.yaml", build.resolved_yaml(cfg))
         elif resume_step is not None:
             evaluation.truncate_csv(resume_step)  # rows a killed process wrote after its checkpoint
         if ckpt_path is None:  # the resolved config as TensorBoard hparams, once per run
@@ -289,7 +300,9 @@ def _train(cfg: DictConfig, early: EarlySignals) -> dict[str, Any]:
         warnings.filterwarnings("ignore", message=".*LeafSpec.*")
         trainer.fit(module, datamodule=datamodule, ckpt_path=str(ckpt_path) if ckpt_path else None,
                     weights_only=False)
-    return {"counters": counters.state_dict(), "eval": evaluation.history, "run_dir": str(run_dir)}
+    final = evaluation.history[-1]["mean"] if evaluation.history else None
+    return {"counters": counters.state_dict(), "eval": evaluation.history, "run_dir": str(run_dir),
+            "final_return": final}
 
 
 def nonfinite_message(err: Exception, run_dir: Path) -> str:
@@ -303,9 +316,11 @@ def _hydra_entry() -> None:
     import hydra
 
     @hydra.main(version_base=None, config_path=str(CONF_DIR), config_name="train")
-    def _main(cfg: DictConfig) -> None:
+    def _main(cfg: DictConfig) -> float | None:
+        """Hydra's task function; its value (the final evaluation's mean return) is what a sweeper
+        such as Optuna optimises."""
         try:
-            train(cfg)
+            return train(cfg)["final_return"]
         except (ConfigError, GLBackendError) as err:  # inside Hydra's job: report as one line, exit 2
             print(f"error: {err}", file=sys.stderr)
             raise SystemExit(2) from None

@@ -26,6 +26,9 @@ import torch
 
 from s2r_lightning.data.storage import make_storage
 
+#: host bytes of per-slot metadata besides the storage's (episode start, reward, three flags)
+METADATA_BYTES_PER_SLOT = 8 + 4 + 1 + 1 + 1
+
 
 @dataclass(frozen=True)
 class ReplayBatch:

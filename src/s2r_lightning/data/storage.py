@@ -20,6 +20,113 @@ import numpy as np
 import torch
 
 STORAGE_KINDS = ("ram", "memmap", "device")
+#: the memmap files of one buffer: frames, actions, slot ids
+MEMMAP_NAMES = ("frames", "actions", "slot_ids")
+
+
+def frame_bytes(frame_shape: tuple[int, ...], frame_dtype: np.dtype | type) -> int:
+    return int(np.prod(frame_shape)) * np.dtype(frame_dtype).itemsize
+
+
+def slot_bytes(frame_shape: tuple[int, ...], frame_dtype: np.dtype | type, action_dim: int) -> int:
+    """Bytes one slot takes in a storage: its frame, its float32 action and its int64 slot id."""
+    return frame_bytes(frame_shape, frame_dtype) + 4 * int(action_dim) + 8
+
+
+def _memmap_shapes(
+    capacity: int, frame_shape: tuple[int, ...], frame_dtype: np.dtype, action_dim: int
+) -> dict[str, tuple[tuple[int, ...], np.dtype]]:
+    return {
+        "frames": ((capacity, *frame_shape), np.dtype(frame_dtype)),
+        "actions": ((capacity, action_dim), np.dtype(np.float32)),
+        "slot_ids": ((capacity,), np.dtype(np.int64)),
+    }
+
+
+def memmap_new_bytes(
+    directory: str | Path, *, capacity: int, frame_shape: tuple[int, ...], frame_dtype: np.dtype | type,
+    action_dim: int,
+) -> int:
+    """Disk bytes a MemmapStorage in `directory` would newly allocate: every file it creates is
+    reserved in full up front; an existing file is reopened (or refused), never grown."""
+    shapes = _memmap_shapes(int(capacity), tuple(frame_shape), np.dtype(frame_dtype), int(action_dim))
+    return sum(
+        int(np.prod(shape)) * dtype.itemsize
+        for name, (shape, dtype) in shapes.items()
+        if not (Path(directory) / f"{name}.npy").exists()
+    )
+
+
+def memory_available() -> int | None:
+    """Bytes this process may still allocate in RAM without swapping or being OOM-killed: Linux's
+    MemAvailable, capped by what this process's memory cgroup (a SLURM job, a container) leaves.
+    None where neither can be read (not Linux)."""
+    found: list[int] = []
+    try:
+        for line in Path("/proc/meminfo").read_text().splitlines():
+            if line.startswith("MemAvailable:"):
+                found.append(int(line.split()[1]) * 1024)
+    except (OSError, ValueError, IndexError):
+        pass
+    left = _cgroup_memory_left()
+    if left is not None:
+        found.append(left)
+    return min(found) if found else None
+
+
+def _cgroup_memory_left() -> int | None:
+    """The least any memory cgroup above this process leaves (limit - usage + reclaimable page
+    cache), or None where no limit is set or the files cannot be read."""
+    try:
+        entries = Path("/proc/self/cgroup").read_text().splitlines()
+    except OSError:
+        return None
+    lefts: list[int] = []
+    for entry in entries:
+        parts = entry.split(":", 2)
+        if len(parts) != 3:
+            continue
+        _, controllers, rel = parts
+        if controllers == "":  # cgroup v2
+            root, files = Path("/sys/fs/cgroup"), ("memory.max", "memory.current", "inactive_file")
+        elif "memory" in controllers.split(","):  # cgroup v1
+            root = Path("/sys/fs/cgroup/memory")
+            files = ("memory.limit_in_bytes", "memory.usage_in_bytes", "total_inactive_file")
+        else:
+            continue
+        d = root / rel.lstrip("/")
+        while True:  # limits nest: each level up may hold a tighter one
+            left = _cgroup_level_left(d, *files)
+            if left is not None:
+                lefts.append(left)
+            if d == root or root not in d.parents:
+                break
+            d = d.parent
+    return min(lefts) if lefts else None
+
+
+def _cgroup_level_left(d: Path, limit_file: str, usage_file: str, cache_key: str) -> int | None:
+    try:
+        limit_text = (d / limit_file).read_text().strip()
+        if limit_text == "max" or int(limit_text) >= 2**60:  # no limit at this level
+            return None
+        usage = int((d / usage_file).read_text().strip())
+        cache = 0
+        for line in (d / "memory.stat").read_text().splitlines():
+            key, _, value = line.partition(" ")
+            if key == cache_key:
+                cache = int(value)
+        return max(0, int(limit_text) - usage + cache)
+    except (OSError, ValueError):
+        return None
+
+
+def device_memory_free(device: torch.device) -> int | None:
+    """Free bytes on a CUDA device (None for any other device)."""
+    if device.type != "cuda" or not torch.cuda.is_available():
+        return None
+    free, _ = torch.cuda.mem_get_info(device)
+    return int(free)
 
 
 class SlotStorage:
@@ -106,10 +213,19 @@ class RamStorage(SlotStorage):
 
     def __init__(self, **kw) -> None:
         super().__init__(**kw)
-        self._host = (
-            np.zeros((self.capacity, *self.frame_shape), dtype=self.frame_dtype),
-            np.zeros((self.capacity, self.action_dim), np.float32),
-        )
+        try:
+            self._host = (
+                np.zeros((self.capacity, *self.frame_shape), dtype=self.frame_dtype),
+                np.zeros((self.capacity, self.action_dim), np.float32),
+            )
+        except MemoryError:  # the kernel refused even the lazy mapping
+            from s2r_lightning.errors import ResourceError, gib
+
+            need = self.capacity * slot_bytes(self.frame_shape, self.frame_dtype, self.action_dim)
+            raise ResourceError(
+                f"replay.storage=ram: {gib(need)} for replay.capacity={self.capacity} cannot be "
+                "allocated; allowed: replay.storage=memmap, or a smaller replay.capacity="
+            ) from None
         self.frames, self.actions = (torch.from_numpy(a) for a in self._host)
         self.slot_ids = np.full(self.capacity, -1, dtype=np.int64)
 
@@ -126,6 +242,7 @@ class MemmapStorage(SlotStorage):
     def __init__(self, *, directory: str | Path, **kw) -> None:
         super().__init__(**kw)
         self.directory = Path(directory)
+        _check_disk(self.directory, memmap_new_bytes(self.directory, **kw))
         self.directory.mkdir(parents=True, exist_ok=True)
         frames = self._open("frames", (self.capacity, *self.frame_shape), self.frame_dtype, 0)
         actions = self._open("actions", (self.capacity, self.action_dim), np.dtype(np.float32), 0)
@@ -153,6 +270,20 @@ class MemmapStorage(SlotStorage):
     def flush(self) -> None:
         for arr in self._maps:
             arr.flush()
+
+
+def _check_disk(directory: Path, need: int) -> None:
+    """Refuse, before any file is created, memmaps that do not fit the disk's free space."""
+    from s2r_lightning.errors import ResourceError, free_bytes, gib, nearest_existing
+
+    if need == 0:
+        return
+    free = free_bytes(str(nearest_existing(directory)))
+    if need > free:
+        raise ResourceError(
+            f"replay.storage=memmap: no space for the replay in {str(directory)!r} ({gib(need)} needed, "
+            f"{gib(free)} free); allowed: free disk space, a smaller replay.capacity=, or replay.storage=ram"
+        )
 
 
 def _reserve(path: Path) -> None:
@@ -190,12 +321,21 @@ class DeviceStorage(SlotStorage):
         super().__init__(**kw)
         self.device = torch.device(device)
         dtype = torch.from_numpy(np.zeros(0, self.frame_dtype)).dtype
-        self.frames = torch.zeros(
-            (self.capacity, *self.frame_shape), dtype=dtype, device=self.device
-        )
-        self.actions = torch.zeros(
-            (self.capacity, self.action_dim), dtype=torch.float32, device=self.device
-        )
+        try:
+            self.frames = torch.zeros(
+                (self.capacity, *self.frame_shape), dtype=dtype, device=self.device
+            )
+            self.actions = torch.zeros(
+                (self.capacity, self.action_dim), dtype=torch.float32, device=self.device
+            )
+        except torch.OutOfMemoryError:
+            from s2r_lightning.errors import ResourceError, gib
+
+            need = self.capacity * slot_bytes(self.frame_shape, self.frame_dtype, self.action_dim)
+            raise ResourceError(
+                f"replay.storage=device: {gib(need)} for replay.capacity={self.capacity} does not fit "
+                f"on {self.device}; allowed: replay.storage=ram or memmap, or a smaller replay.capacity="
+            ) from None
         # Host-side: the sampler reads it; it never travels per batch.
         self.slot_ids = np.full(self.capacity, -1, dtype=np.int64)
 

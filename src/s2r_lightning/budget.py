@@ -1,0 +1,38 @@
+"""The env step a training budget ends at: a run takes whole policy steps of `action_repeat` env
+steps each, so a budget that is not a multiple of the action repeat ends just short of it (and
+so does its last evaluation)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+
+def final_step(steps: int, repeat: int) -> int:
+    """The env step of the last policy step (and last evaluation) of a run with a budget of `steps`."""
+    return steps // repeat * repeat
+
+
+def task_action_repeat(task: str, overrides: Sequence[str] = ()) -> int:
+    """The action repeat a run of `task` will use, before it starts: a `task.action_repeat=`
+    override, else the task config's value, else the domain's default (as the training CLI
+    resolves it)."""
+    from omegaconf import OmegaConf
+
+    from s2r_lightning.config import CONF_DIR
+    from s2r_lightning.envs import default_action_repeat, resolve_task
+
+    for o in overrides:
+        if o.startswith("task.action_repeat="):
+            return int(o.split("=", 1)[1])
+    path = CONF_DIR / "task" / f"{task}.yaml"
+    repeat = OmegaConf.load(path).get("action_repeat") if path.is_file() else None
+    return int(repeat) if repeat else default_action_repeat(resolve_task(task)[0])
+
+
+def run_action_repeat(run_dir: Path) -> int | None:
+    """The action repeat in a run directory's config.yaml; None where the config leaves it null."""
+    from omegaconf import OmegaConf
+
+    repeat = OmegaConf.load(Path(run_dir) / "config.yaml").task.action_repeat
+    return int(repeat) if repeat else None

@@ -1,0 +1,136 @@
+"""Training control driven by evaluation: callback metrics, best.ckpt, target return, Lightning's
+ModelCheckpoint / EarlyStopping on eval/episode_return, and the value the entry point returns."""
+
+from __future__ import annotations
+
+import csv
+import os
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import pytest
+import torch
+from helpers import TINY, compose_cfg
+from lightning.pytorch.callbacks import EarlyStopping, ModelCheckpoint
+from s2r_lightning.callbacks import Evaluation
+
+from s2r_lightning.config import ConfigError, validate
+from s2r_lightning.train import train
+
+STATE = ["agent=state_sac", "env.episode_length=40", "steps=160", "eval.every=40", "checkpoint.every=80"]
+
+
+def eval_rows(run_dir: Path) -> list[tuple[int, float]]:
+    with (run_dir / "eval.csv").open() as f:
+        return [(int(r["env_step"]), float(r["return_mean"])) for r in csv.DictReader(f)]
+
+
+def ckpt_state(path: Path) -> dict[str, Any]:
+    ckpt = torch.load(path, map_location="cpu", weights_only=False)
+    state = next(v for k, v in ckpt["callbacks"].items() if k.startswith("EnvStepCheckpoint"))
+    return {"env_step": int(ckpt["counters"]["env_steps"]), **state}
+
+
+def scripted_returns(monkeypatch: pytest.MonkeyPatch, score: Any) -> None:
+    """Evaluation returns `score(env_step)` instead of playing episodes: a chosen curve."""
+    def fake(self: Evaluation, pl_module: Any) -> dict[str, float]:
+        step = pl_module.counters.total_env_steps
+        result = {"mean": float(score(step)), "std": 0.0}
+        self.history.append({"env_step": float(step), **result})
+        self._last_eval_step = step
+        return result
+
+    monkeypatch.setattr(Evaluation, "evaluate", fake)
+
+
+def test_best_checkpoint_follows_the_best_evaluation_and_its_state_knows_it(tmp_path: Path) -> None:
+    run_dir = tmp_path / "run"
+    out = train(compose_cfg([*TINY, *STATE, f"run_dir={run_dir}", "checkpoint.save_best=true"]))
+    rows = eval_rows(run_dir)
+    assert [s for s, _ in rows] == [0, 40, 80, 120, 160]
+    best_step, best_value = max(rows, key=lambda r: (r[1], -r[0]))  # the first of equal maxima
+    state = ckpt_state(run_dir / "checkpoints" / "best.ckpt")
+    assert state["env_step"] == best_step
+    assert state["best_step"] == best_step and state["best_return"] == pytest.approx(best_value, rel=1e-5)
+    assert out["final_return"] == pytest.approx(rows[-1][1], rel=1e-5)
+
+
+def test_best_checkpoint_links_a_periodic_one_and_is_written_alone_otherwise(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    rising, falling = tmp_path / "rising", tmp_path / "falling"
+    scripted_returns(monkeypatch, lambda step: step)
+    train(compose_cfg([*TINY, *STATE, f"run_dir={rising}", "checkpoint.save_best=true"]))
+    best, last = rising / "checkpoints" / "best.ckpt", rising / "checkpoints" / "last.ckpt"
+    assert os.path.samefile(best, last)  # the final evaluation is the best: no second write
+    # the periodic checkpoint at 80 was written after its evaluation became the best: a resume
+    # from it must not let a worse later evaluation replace best.ckpt
+    assert ckpt_state(rising / "checkpoints" / "step_000000080.ckpt")["best_step"] == 80
+    scripted_returns(monkeypatch, lambda step: -step)
+    train(compose_cfg([*TINY, *STATE, f"run_dir={falling}", "checkpoint.save_best=true"]))
+    state = ckpt_state(falling / "checkpoints" / "best.ckpt")
+    assert state["env_step"] == 0 and state["best_step"] == 0  # the untrained policy scored best
+    assert not (falling / "checkpoints" / "step_000000000.ckpt").exists()
+
+
+def test_no_best_checkpoint_unless_asked(tmp_path: Path) -> None:
+    run_dir = tmp_path / "run"
+    train(compose_cfg([*TINY, *STATE, f"run_dir={run_dir}"]))
+    assert (run_dir / "checkpoints" / "last.ckpt").exists()
+    assert not (run_dir / "checkpoints" / "best.ckpt").exists()
+
+
+def test_target_return_stops_at_the_first_evaluation_reaching_it(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
+    run_dir = tmp_path / "run"
+    scripted_returns(monkeypatch, lambda step: step / 10)
+    out = train(compose_cfg([*TINY, *STATE, f"run_dir={run_dir}", "eval.target_return=8"]))
+    assert out["counters"]["env_steps"] == 80  # returns 0, 4, 8: stop at 80 of 160
+    assert out["final_return"] == 8.0
+    assert ckpt_state(run_dir / "checkpoints" / "last.ckpt")["env_step"] == 80
+    assert "reached eval.target_return=8" in capsys.readouterr().out
+
+
+def test_lightning_model_checkpoint_and_early_stopping_see_the_evaluation(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    run_dir = tmp_path / "run"
+    # 0, 40, 80 improve; 120 and 160 do not: patience 2 stops at 160 of a 400-step budget
+    scripted_returns(monkeypatch, lambda step: min(step, 80))
+    best = ModelCheckpoint(dirpath=tmp_path / "mc", monitor="eval/episode_return", mode="max", save_top_k=1,
+                           every_n_train_steps=1, filename="best")
+    stop = EarlyStopping(monitor="eval/episode_return", mode="max", patience=2)
+    out = train(compose_cfg([*TINY, *STATE, f"run_dir={run_dir}", "steps=400"]), callbacks=[best, stop])
+    assert best.best_model_score is not None and float(best.best_model_score) == 80.0
+    assert Path(best.best_model_path).exists()
+    assert out["counters"]["env_steps"] == 160
+    assert "did not improve" in (stop.stopping_reason_message or "")
+
+
+@pytest.mark.parametrize(("override", "field"), [
+    ("eval.target_return=high", "eval.target_return"),
+    ("checkpoint.save_best=3", "checkpoint.save_best"),
+])
+def test_bad_eval_control_values_are_one_line_errors(override: str, field: str) -> None:
+    with pytest.raises(ConfigError, match=field):
+        validate(compose_cfg([*TINY, override]))
+
+
+def test_tune_sweep_optimises_the_final_return(tmp_path: Path) -> None:
+    """`make tune`'s sweeper on a tiny budget: two Optuna trials, the best value is a trial's final
+    evaluation return."""
+    pytest.importorskip("hydra_plugins.hydra_optuna_sweeper")
+    sweep, runs = tmp_path / "sweep", tmp_path / "runs"
+    cmd = [sys.executable, "-m", "s2r_lightning.train", "-m", "hydra/sweeper=tune", "hydra.sweeper.n_trials=2",
+           f"hydra.sweep.dir={sweep}", "task=cartpole_swingup", "agent=s2r", *TINY,
+           "agent.hidden_dim=16", "agent.aux.latent_dim=8", "agent.aux.hidden_dim=16",
+           f"run_dir={runs}/trial_${{hydra:job.num}}"]
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    proc = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    finals = [eval_rows(runs / f"trial_{i}")[-1][1] for i in range(2)]
+    from omegaconf import OmegaConf
+
+    result = OmegaConf.load(sweep / "optimization_results.yaml")
+    assert float(result.best_value) == pytest.approx(max(finals), rel=1e-5)
+    assert set(result.best_params) == {"agent.critic_lr", "agent.aux.beta.end"}
