@@ -1,58 +1,15 @@
-"""Update speed: ms per SAC update of every agent (state_sac ... drq), next to the bare encoder.
+"""Update speed: ms per SAC update of every agent (state_sac ... drq), beside the machine's ceiling.
 
-Everything is measured in one process, in rounds: each round times the GEMM, the bare encoder,
-then every agent called directly and driven by Lightning, so load from other processes on the
-shared CPU hits every figure alike. Figures are medians over all timed samples of all rounds.
-
-- gemm_gflops: fp32 `torch.mm` of two 2048 x 2048 matrices (2 * 2048^3 FLOPs per call).
-- encoder_fwd_bwd_ms: RAD's PixelEncoder (9 x 84 x 84 uint8, batch 128): forward, sum loss,
-  backward (parameter grads set to None before each). encoder_fwd_ms: the forward under no_grad.
-- achieved_fraction: encoder FLOPs of one forward + backward / encoder_fwd_bwd time / GEMM
-  rate. FLOPs: 2 Cin Cout k^2 Hout Wout B per conv forward, 2 in out B per fc; the backward
-  counts 2x that (input grad + weight grad) except the first layer (weight grad only).
-- ms_per_update[agent]: `SACModule.update(batch)` + `TargetEMA.apply` after every 2nd update,
-  called directly (no Trainer: the module's standalone Adam optimisers). Batch 128; one
-  pre-built ReplayBatch laid out as the replay buffer returns it (obs and next_obs are views of
-  one (B, stack + 1, ...) gather). Pixel agents: rad / s2r see 9 x 100 x 100 frames cropped to 84
-  by the update (curl too: two crops); pixel_sac, sac_ae and dbc see 9 x 84 x 84 (no
-  augmentation), drq 9 x 84 x 84 shifted (K = M = 2); state_sac a 24-d state. All have a 6-d
-  action. Hyperparameters are the project's configs (conf/agent/*.yaml via build.py) except the
-  batch: 128 for every agent, so over_rad[agent] = ms / RAD's ms compares the work per update
-  (DrQ's config batch of 512 costs about 4x its figure).
-  Updates are timed in pairs of consecutive updates (every pair holds two critic steps, one
-  actor + alpha step, one target EMA and, for s2r, two aux steps); the figure is pair / 2.
-- lightning_ms_per_update[agent]: the same module driven by `lightning.Trainer.fit` (manual
-  optimisation, the module's `training_step(dataloader_iter)`, a DataLoader over an
-  IterableDataset yielding the same batch, batch_size=None, TargetEMA as a callback). One update
-  = the loop period between successive `on_train_batch_start` hooks, so it includes everything
-  Lightning does per batch (hooks, optimiser wrappers, manual_backward, the EMA callback). The
-  first pair of each fit is warm-up. lightning_overhead = lightning / direct (rad's; every
-  agent's in lightning_overhead_by_agent).
-  One module serves both paths: after each fit the Trainer is detached and the fit's own Adam
-  optimisers become the module's standalone ones, so direct and Lightning updates run on the
-  same parameter and optimiser-state memory (two separately built modules differ by up to ~10 %
-  on this CPU from memory placement alone). The order (direct / Lightning) alternates by round.
-- page_faults_per_update[agent] (lightning_page_faults_per_update, encoder_fwd_bwd_page_faults):
-  minor page faults (getrusage) per update: fresh pages the allocator had to map, ~1 us each
-  (glibc maps blocks over its mmap threshold, at most 32 MiB, afresh, and trims the heap top).
-- passes[agent]: forward hooks on the online conv trunk (shared by critic and actor) and on the
-  target encoder's trunk, over one pair of updates (untimed): every call as
-  "<online|target> <grad|no_grad> <batch>", "+bwd" once a backward went through it. encoder_model_ms
-  = the passes priced at the bare encoder's times (fwd+bwd, or fwd only, scaled by batch / 128),
-  per update; encoder_share = encoder_model_ms / ms_per_update.
-
-- ms_per_update_by_precision: {"32-true": ms_per_update, "bf16-mixed": {...}}: the pixel agents
-  built again with trainer.precision=bf16-mixed (encoder-only bf16 autocast, channels_last; see
-  s2r_lightning/precision.py), timed by direct calls in the same rounds, right after their fp32
-  twins. bf16_over_fp32[agent] = bf16 / fp32 ms per update.
-- grad_cosine_bf16_vs_fp32[agent]: one update from the same state (same weights, crops and noise)
-  in both precisions; cosine of the gradients per "<loss>/<parameter group>" (untimed).
-- cpu: the model, the bf16-relevant flags (amx_bf16, avx512_bf16, ...) and oneDNN's bf16 check.
-
-Goals (reported, not enforced): rad_over_encoder <= 2.2, s2r_over_rad <= 2.5, Lightning within 3 %,
-bf16_over_fp32 <= 0.5 for rad and s2r (with AMX), gradient cosine >= 0.99 per group.
+Yardsticks measured in the same rounds: fp32 and bf16 GEMM rates, the bare encoder's forward +
+backward per precision, and for every update: its encoder passes priced at the bare encoder's
+times, its convolution FLOP rate as a fraction of the same-precision GEMM rate, and a profile of
+where the rest goes (MLPs, crops, casts, Adam, EMA, Python). `--variants` times other layouts and
+trainer.compile modes against the default. Every figure is specified in docs/benchmarks.md
+("Update speed and precision").
 
     python benchmarks/update_speed.py [--quick] [--agents rad,s2r] [--rounds N] [--threads N]
+        [--no-bf16] [--no-lightning] [--variants nhwc,compile=encoder,nhwc+compile=encoder,...]
+        [--variant-agents rad,s2r]
 
 The last printed line is one JSON object with every figure.
 """
@@ -80,20 +37,30 @@ from omegaconf import DictConfig
 from s2r_lightning.callbacks import TargetEMA
 from torch import nn
 from torch.utils.data import DataLoader, IterableDataset
+from torch.utils.flop_counter import FlopCounterMode
 
-from s2r_lightning import build
+from s2r_lightning import build, compilation, precision, update_profile
 from s2r_lightning.config import CONF_DIR, preprocess_argv
 from s2r_lightning.counters import Counters
 from s2r_lightning.cpu_alloc import keep_freed_memory
 from s2r_lightning.data.replay import ReplayBatch
 from s2r_lightning.machine import cpu_info
-from s2r_lightning.module import SACModule
-from s2r_lightning.nets.encoder import PixelEncoder
+from s2r_lightning.module import SACModule, align_state_layout
+from s2r_lightning.nets.encoder import PixelEncoder, set_encoder_precision
 
 AGENTS = ("state_sac", "pixel_sac", "rad", "s2r", "curl", "sac_ae", "dbc", "drq")
+PRECISIONS = ("32-true", "bf16-mixed")
 BATCH, STATE_DIM, ACTION_DIM, GEMM_N = 128, 24, 6, 2048
-GOALS = {"rad_over_encoder": 2.2, "s2r_over_rad": 2.5, "lightning_overhead": 0.03,
-         "bf16_over_fp32": 0.5, "grad_cosine": 0.99}
+GOALS = {"rad_over_encoder": 1.9, "s2r_over_rad": 2.5, "lightning_overhead": 0.03,
+         "bf16_over_fp32": 0.5, "grad_cosine": 0.99, "variant_grad_cosine": 0.999,
+         "conv_fraction_of_gemm": 0.30, "rad_bf16_ms": 120.0, "s2r_bf16_ms": 230.0}
+#: the fp32 agents' own settings, and --variants: the settings a variant changes
+DEFAULT_SETTINGS: dict[str, Any] = {"channels_last": False, "compile_mode": "off"}
+VARIANTS: dict[str, dict[str, Any]] = {
+    "nhwc": {"channels_last": True},
+    **{f"compile={m}": {"compile_mode": m} for m in compilation.COMPILE_MODES if m != "off"},
+    **{f"nhwc+compile={m}": {"channels_last": True, "compile_mode": m} for m in compilation.COMPILE_MODES if m != "off"},
+}
 
 
 @dataclass(frozen=True)
@@ -156,7 +123,9 @@ def make_batch(obs_shape: tuple[int, ...], frame_stack: int, seed: int) -> Repla
     )
 
 
-def build_agent(name: str, cfg: DictConfig, seed: int, precision: str = "32-true") -> Agent:
+def build_agent(name: str, cfg: DictConfig, seed: int, precision: str = "32-true", **overrides: Any) -> Agent:
+    """The agent of `cfg` with fresh weights from `seed`; overrides: SACModule keyword arguments
+    (channels_last, compile_mode)."""
     frame_stack = int(cfg.env.frame_stack)
     if cfg.agent.obs == "state":
         obs_shape: tuple[int, ...] = (STATE_DIM,)
@@ -164,9 +133,20 @@ def build_agent(name: str, cfg: DictConfig, seed: int, precision: str = "32-true
         size = build.render_size(cfg)
         obs_shape = (3 * frame_stack, size, size)
     torch.manual_seed(seed)
-    module = build.module(cfg, obs_shape=obs_shape, action_dim=ACTION_DIM, counters=Counters(), precision=precision)
+    module = build.module(cfg, obs_shape=obs_shape, action_dim=ACTION_DIM, counters=Counters(),
+                          precision=precision, **overrides)
     batch = make_batch(obs_shape, frame_stack, seed)
     return Agent(name, cfg, obs_shape, batch, module, build.target_ema(cfg))
+
+
+def configure(module: SACModule, *, channels_last: bool, compile_mode: str) -> None:
+    """Switch a built fp32 module's encoder layout and trainer.compile in place: its weights,
+    optimiser state and counters carry on, so a variant and the default are timed on the same
+    memory (two modules built alike differ by up to ~10 % on a 2-core CPU from placement alone)."""
+    set_encoder_precision(module, bf16=False, channels_last=channels_last)
+    for opt in module._optimizers():
+        align_state_layout(opt)
+    module.set_compile_mode(compile_mode)
 
 
 def compose_agents(names: list[str]) -> dict[str, DictConfig]:
@@ -193,23 +173,34 @@ def _pairs(times: list[float]) -> list[float]:
     return [times[i] + times[i + 1] for i in range(0, len(times) - 1, 2)]
 
 
-def gemm_seconds(reps: int) -> list[float]:
-    a, b = torch.randn(GEMM_N, GEMM_N), torch.randn(GEMM_N, GEMM_N)
-    torch.mm(a, b)  # warm-up (MKL thread pool, allocation)
+def gemm_seconds(reps: int, dtype: torch.dtype = torch.float32, n: int = GEMM_N) -> list[float]:
+    """Seconds per `torch.mm` of two n x n matrices of `dtype` (2 n^3 FLOPs per call)."""
+    a, b = torch.randn(n, n).to(dtype), torch.randn(n, n).to(dtype)
+    torch.mm(a, b)  # warm-up (thread pool, allocation, oneDNN primitive)
     return _time_calls(lambda: torch.mm(a, b), reps)
 
 
+def gemm_size(dtype: torch.dtype, budget_s: float = 0.25) -> int:
+    """The largest n (256 .. GEMM_N, powers of 2) whose GEMM the budget allows: bf16 without native
+    support runs ~60x slower than fp32 on the CPU (an n = 2048 call would take ~20 s)."""
+    n = 256
+    while n < GEMM_N and gemm_seconds(1, dtype, n)[0] * 8 < budget_s:  # the next n costs 8x
+        n *= 2
+    return n
+
+
 def encoder_flops(encoder: nn.Module, obs_shape: tuple[int, ...], batch: int) -> dict[str, float]:
-    """Forward and forward+backward FLOPs of `encoder` on `batch` samples (convs and linears)."""
-    fwd: list[float] = []
+    """Forward and forward+backward FLOPs of `encoder` on `batch` samples: convs and linears
+    ("forward", "fwd_bwd"), and the convs alone ("conv_forward", "conv_fwd_bwd")."""
+    fwd: list[tuple[bool, float]] = []
 
     def hook(mod: nn.Module, inputs: tuple[torch.Tensor, ...], out: torch.Tensor) -> None:
         if isinstance(mod, nn.Conv2d):
             k = mod.kernel_size[0] * mod.kernel_size[1]
             cin = mod.in_channels // mod.groups
-            fwd.append(2.0 * cin * mod.out_channels * k * out.shape[-2] * out.shape[-1])
+            fwd.append((True, 2.0 * cin * mod.out_channels * k * out.shape[-2] * out.shape[-1]))
         elif isinstance(mod, nn.Linear):
-            fwd.append(2.0 * mod.in_features * mod.out_features)
+            fwd.append((False, 2.0 * mod.in_features * mod.out_features))
 
     handles = [
         m.register_forward_hook(hook)
@@ -220,21 +211,28 @@ def encoder_flops(encoder: nn.Module, obs_shape: tuple[int, ...], batch: int) ->
         encoder(torch.zeros(1, *obs_shape, dtype=torch.uint8))
     for h in handles:
         h.remove()
-    f = sum(fwd) * batch
-    # backward: input grad + weight grad (2x forward), but the first layer's input needs no grad
-    b = (2.0 * sum(fwd) - fwd[0]) * batch
-    return {"forward": f, "fwd_bwd": f + b}
+    out = {}
+    for key, kept in (("", (True, False)), ("conv_", (True,))):
+        f = [x for conv, x in fwd if conv in kept]
+        # backward: input grad + weight grad (2x forward), but the first layer's input needs no grad
+        out[key + "forward"] = sum(f) * batch
+        out[key + "fwd_bwd"] = (sum(f) + 2.0 * sum(f) - f[0]) * batch
+    return out
 
 
 class EncoderBench:
-    """The bare encoder at the RL view's shape: RAD's PixelEncoder, 9 x 84 x 84, batch 128."""
+    """The bare encoder at the RL view's shape: RAD's PixelEncoder, 9 x 84 x 84, batch 128, in
+    `precision`'s policy and layout (NHWC with bf16, as the agents get them)."""
 
-    def __init__(self, seed: int) -> None:
+    def __init__(self, seed: int, precision_name: str = "32-true") -> None:
         torch.manual_seed(seed)
         self.shape = (9, 84, 84)
         self.encoder = PixelEncoder(self.shape)
+        bf16 = precision_name == "bf16-mixed"
+        set_encoder_precision(self.encoder, bf16=bf16, channels_last=bf16)
         g = torch.Generator().manual_seed(seed)
         self.x = torch.randint(0, 256, (BATCH, *self.shape), dtype=torch.uint8, generator=g)
+        self.x2 = torch.cat([self.x, self.x])
         self.flops = encoder_flops(self.encoder, self.shape, BATCH)
         self.fwd_bwd()  # warm-up (oneDNN primitive creation)
         self.fwd()
@@ -246,6 +244,23 @@ class EncoderBench:
     def fwd(self) -> None:
         with torch.no_grad():
             self.encoder(self.x)
+
+    def fwd_2x_batch(self) -> None:
+        """The forward at batch 256: what one call for two passes of the same weights would cost."""
+        with torch.no_grad():
+            self.encoder(self.x2)
+
+
+def cast_seconds(x: torch.Tensor, reps: int) -> dict[str, float]:
+    """Median seconds of the trunk's uint8 -> fp32 / 255 on x, as a copy then a division (two
+    fp32 buffers) and as one copy divided in place (one)."""
+    ways = {
+        "copy_then_divide": lambda: x.to(torch.float32) / 255.0,
+        "divide_in_place": lambda: x.to(torch.float32, copy=True).div_(255.0),
+    }
+    for fn in ways.values():
+        fn()
+    return {k: statistics.median(_time_calls(fn, reps)) for k, fn in ways.items()}
 
 
 # ----------------------------------------------------------------------------- direct updates
@@ -287,25 +302,27 @@ class PassRecorder:
 
 
 def record_passes(agent: Agent) -> dict[str, Any]:
-    """Run one pair of direct updates (untimed) with hooks on both trunks; summarise."""
+    """Run one pair of direct updates (untimed) with hooks on both trunks and a FLOP counter;
+    summarise: passes per 2 updates, their sequence, and FLOPs per update (conv, gemm)."""
     m = agent.module
-    if not m.pixels:
-        direct_updates(agent, 2)
-        return {"per_2_updates": {}, "sequence": []}
     rec = PassRecorder()
-    handles = [
+    handles = [] if not m.pixels else [
         m.critic.encoder.convs.register_forward_hook(rec.hook("online")),
         m.critic_target.encoder.convs.register_forward_hook(rec.hook("target")),
     ]
-    for _ in range(2):
-        rec.updates.append([])
-        actor_step = m.counters.updates % m.hp.actor_update_freq == 0
-        direct_updates(agent, 1)
-        rec.updates[-1].insert(0, "actor step" if actor_step else "no actor step")
+    with FlopCounterMode(display=False) as counter:
+        for _ in range(2):
+            rec.updates.append([])
+            actor_step = m.counters.updates % m.hp.actor_update_freq == 0
+            direct_updates(agent, 1)
+            rec.updates[-1].insert(0, "actor step" if actor_step else "no actor step")
     for h in handles:
         h.remove()
+    flops = {k: v / 2 for k, v in update_profile.flops_by_kind(counter).items()}
+    if not m.pixels:
+        return {"per_2_updates": {}, "sequence": [], "flops_per_update": flops}
     counts = Counter(e for u in rec.updates for e in u[1:])
-    return {"per_2_updates": dict(sorted(counts.items())), "sequence": rec.updates}
+    return {"per_2_updates": dict(sorted(counts.items())), "sequence": rec.updates, "flops_per_update": flops}
 
 
 def expected_s2r_extra(batch: int, n_views: int) -> dict[str, int]:
@@ -402,8 +419,6 @@ def _ms(xs: list[float]) -> float:
 
 def grad_cosines(name: str, cfg: DictConfig, seed: int) -> dict[str, float]:
     """One update from the same state in both precisions: cosine per (loss, parameter group)."""
-    from s2r_lightning import precision
-
     a = build_agent(name, cfg, seed, "32-true")
     b = build_agent(name, cfg, seed, "bf16-mixed")
     return precision.gradient_cosines(
@@ -412,7 +427,26 @@ def grad_cosines(name: str, cfg: DictConfig, seed: int) -> dict[str, float]:
     )
 
 
-def run(names: list[str], plan: Plan, quick: bool, threads: int, seed: int, bf16: bool = True) -> dict[str, Any]:
+def variant_cosines(agent: Agent, settings: dict[str, Any], seed: int) -> dict[str, float]:
+    """One update from the agent's current state by its default settings and by `settings`
+    (same weights, crops and noise): cosine per (loss, parameter group)."""
+    m = agent.module
+    default = precision.update_gradients(m, agent.batch, seed=seed)
+    configure(m, **{**DEFAULT_SETTINGS, **settings})
+    try:
+        changed = precision.update_gradients(m, agent.batch, seed=seed)
+    finally:
+        configure(m, **DEFAULT_SETTINGS)
+    return precision.gradient_cosines(default, changed)
+
+
+def _min_ok(cos: dict[str, float], floor: float) -> bool:
+    return bool(cos) and min(cos.values()) >= floor
+
+
+def run(names: list[str], plan: Plan, quick: bool, threads: int, seed: int, bf16: bool = True,
+        variants: tuple[str, ...] = (), variant_agents: tuple[str, ...] = ("rad", "s2r"),
+        lightning: bool = True) -> dict[str, Any]:
     load_start = os.getloadavg()[0]
     t_setup = time.perf_counter()
     cfgs = compose_agents(names)
@@ -421,29 +455,44 @@ def run(names: list[str], plan: Plan, quick: bool, threads: int, seed: int, bf16
     pixel = [n for n in names if cfgs[n].agent.obs == "pixels"]
     agents_bf16 = {n: build_agent(n, cfgs[n], seed, "bf16-mixed") for n in pixel} if bf16 else {}
     direct_bf16: dict[str, list[float]] = {n: [] for n in agents_bf16}
-    enc = EncoderBench(seed)
-    gemm_s: list[float] = []
-    fb_s: list[float] = []
-    fwd_s: list[float] = []
+    # Variants (a layout, a trainer.compile mode) of some fp32 agents: switched on in the agent's
+    # own module for their timed updates, then off again, in the same rounds.
+    var = {v: [n for n in names if n in variant_agents and cfgs[n].agent.obs == "pixels"] for v in variants}
+    direct_var: dict[str, dict[str, list[float]]] = {v: {n: [] for n in var[v]} for v in var}
+    first_pair_s: dict[str, dict[str, float]] = {v: {} for v in var}
+    benches = {"32-true": EncoderBench(seed)}
+    if bf16:
+        benches["bf16-mixed"] = EncoderBench(seed, "bf16-mixed")
+    bf16_n = gemm_size(torch.bfloat16)
+    gemm_s: dict[str, list[float]] = {p: [] for p in PRECISIONS}
+    fb_s: dict[str, list[float]] = {p: [] for p in benches}
+    fwd_s: dict[str, list[float]] = {p: [] for p in benches}
+    fwd2_s: list[float] = []
     direct: dict[str, list[float]] = {n: [] for n in names}
     light: dict[str, list[float]] = {n: [] for n in names}
     faults: dict[str, list[float]] = {n: [] for n in names}
     light_faults: dict[str, list[float]] = {n: [] for n in names}
     enc_faults: list[float] = []
     passes: dict[str, dict[str, Any]] = {}
+    shares: dict[str, dict[str, dict[str, float]]] = {p: {} for p in PRECISIONS}
     t_start, cpu_start = time.perf_counter(), _cpu_seconds()
     setup_s = t_start - t_setup
     for r in range(plan.rounds):
-        gemm_s += gemm_seconds(plan.gemm_reps)
-        f0 = _minor_faults()
-        fb_s += _time_calls(enc.fwd_bwd, plan.encoder_reps)
-        enc_faults.append((_minor_faults() - f0) / plan.encoder_reps)
-        fwd_s += _time_calls(enc.fwd, plan.encoder_reps)
+        gemm_s["32-true"] += gemm_seconds(plan.gemm_reps)
+        gemm_s["bf16-mixed"] += gemm_seconds(plan.gemm_reps, torch.bfloat16, bf16_n)
+        for p, enc in benches.items():
+            f0 = _minor_faults()
+            fb_s[p] += _time_calls(enc.fwd_bwd, plan.encoder_reps)
+            if p == "32-true":
+                enc_faults.append((_minor_faults() - f0) / plan.encoder_reps)
+                fwd2_s += _time_calls(enc.fwd_2x_batch, plan.encoder_reps)
+            fwd_s[p] += _time_calls(enc.fwd, plan.encoder_reps)
         for n, agent in agents.items():
             k = 2 * plan.pairs[n]
             if r == 0:  # warm-up pair of direct updates, with the pass-counting hooks
                 passes[n] = record_passes(agent)
-            for path in ("direct", "lightning") if r % 2 == 0 else ("lightning", "direct"):
+            paths = ("direct", "lightning") if lightning else ("direct",)
+            for path in paths if r % 2 == 0 else paths[::-1]:
                 if path == "lightning":
                     periods, lf = lightning_updates(agent, warm=2, n=k)
                     light[n] += _pairs(periods)
@@ -456,23 +505,61 @@ def run(names: list[str], plan: Plan, quick: bool, threads: int, seed: int, bf16
                 if r == 0:
                     direct_updates(agents_bf16[n], 2)  # warm-up (oneDNN bf16 primitives)
                 direct_bf16[n] += _pairs(direct_updates(agents_bf16[n], k))
+            for v in var:
+                if n not in var[v]:
+                    continue
+                configure(agent.module, **{**DEFAULT_SETTINGS, **VARIANTS[v]})
+                if r == 0:  # warm-up; for compile variants the pair that compiles its graphs
+                    first_pair_s[v][n] = sum(direct_updates(agent, 2))
+                direct_var[v][n] += _pairs(direct_updates(agent, k))
+                configure(agent.module, **DEFAULT_SETTINGS)
+            if r == plan.rounds - 1 and n in pixel:  # profiles last: every agent is warm
+                shares["32-true"][n] = update_profile.shares(lambda a=agent: direct_updates(a, 2))
+                if n in agents_bf16:
+                    shares["bf16-mixed"][n] = update_profile.shares(lambda a=agents_bf16[n]: direct_updates(a, 2))
         print(
             f"round {r + 1}/{plan.rounds} done ({time.perf_counter() - t_start:.1f} s)", flush=True
         )
 
-    gemm_gflops = 2.0 * GEMM_N**3 / statistics.median(gemm_s) / 1e9
-    fb_ms, fwd_ms = _ms(fb_s), _ms(fwd_s)
+    gemm = {p: 2.0 * (GEMM_N if p == "32-true" else bf16_n) ** 3 / statistics.median(gemm_s[p]) / 1e9
+            for p in PRECISIONS}
+    gemm_gflops = gemm["32-true"]
+    fb = {p: _ms(fb_s[p]) for p in benches}
+    fw = {p: _ms(fwd_s[p]) for p in benches}
+    fb_ms, fwd_ms = fb["32-true"], fw["32-true"]
+    enc = benches["32-true"]
     ms = {n: _ms(direct[n]) / 2 for n in names}
-    lms = {n: _ms(light[n]) / 2 for n in names}
+    lms = {n: _ms(light[n]) / 2 for n in names if light[n]}
     for n in names:
         p = passes[n]
         p["encoder_model_ms"] = encoder_model_ms(p["per_2_updates"], fb_ms, fwd_ms)
         p["encoder_share"] = p["encoder_model_ms"] / ms[n]
-    lo = {n: lms[n] / ms[n] for n in names}
+    lo = {n: lms[n] / ms[n] for n in lms}
     ms_bf16 = {n: _ms(direct_bf16[n]) / 2 for n in agents_bf16}
+    ms_prec = {"32-true": ms, **({"bf16-mixed": ms_bf16} if ms_bf16 else {})}
+    by_prec = {
+        prec: {n: update_profile.breakdown(
+            ms_prec[prec][n], shares[prec][n], passes[n]["flops_per_update"], gemm[prec],
+            encoder_model_ms(passes[n]["per_2_updates"], fb[prec], fw[prec]))
+            for n in shares[prec]}
+        for prec in ms_prec
+    }
+    encoder_by_prec = {
+        prec: {"fwd_bwd_ms": fb[prec], "fwd_ms": fw[prec],
+               "gflops": benches[prec].flops["fwd_bwd"] / (fb[prec] / 1e3) / 1e9,
+               "fraction_of_gemm": benches[prec].flops["fwd_bwd"] / (fb[prec] / 1e3) / 1e9 / gemm[prec]}
+        for prec in benches
+    }
+    ms_var = {v: {n: _ms(direct_var[v][n]) / 2 for n in var[v]} for v in var}
+    cos_var = {v: {n: variant_cosines(agents[n], VARIANTS[v], seed) for n in var[v]} for v in var}
+    graphs_before = compilation.graphs_compiled()
+    for v in var:  # a second module of each compiled agent (as a resume builds one) compiles nothing
+        if "compile_mode" in VARIANTS[v]:
+            for n in var[v]:
+                direct_updates(build_agent(n, cfgs[n], seed, **VARIANTS[v]), 2)
     result: dict[str, Any] = {
         "ms_per_update": ms,
-        "ms_per_update_by_precision": {"32-true": ms, **({"bf16-mixed": ms_bf16} if ms_bf16 else {})},
+        "ms_per_update_by_precision": ms_prec,
         "bf16_over_fp32": {n: ms_bf16[n] / ms[n] for n in ms_bf16},
         "grad_cosine_bf16_vs_fp32": {n: grad_cosines(n, cfgs[n], seed) for n in agents_bf16},
         "cpu": cpu_info(),  # s2r_lightning.machine
@@ -481,19 +568,37 @@ def run(names: list[str], plan: Plan, quick: bool, threads: int, seed: int, bf16
         "encoder_fwd_ms": fwd_ms,
         "encoder_gflop_fwd_bwd": enc.flops["fwd_bwd"] / 1e9,
         "gemm_gflops": gemm_gflops,
+        "gemm_gflops_bf16": gemm["bf16-mixed"],
+        "gemm_n_bf16": bf16_n,
         "encoder_gflops": enc.flops["fwd_bwd"] / (fb_ms / 1e3) / 1e9,
         "achieved_fraction": enc.flops["fwd_bwd"] / (fb_ms / 1e3) / (gemm_gflops * 1e9),
+        "encoder_by_precision": encoder_by_prec,
+        # one conv call for two passes of the same weights: the per-row cost at batch 256 / at 128
+        "encoder_fwd_2x_batch_ratio": _ms(fwd2_s) / (2 * fwd_ms),
+        "cast_ms": {k: v * 1e3 for k, v in cast_seconds(enc.x, plan.encoder_reps).items()},
+        "breakdown_by_precision": by_prec,
+        "conv_fraction_of_gemm": {prec: {n: b["conv_fraction_of_gemm"] for n, b in d.items()}
+                                  for prec, d in by_prec.items()},
+        "ms_per_update_by_variant": ms_var,
+        "variant_over_default": {v: {n: ms_var[v][n] / ms[n] for n in ms_var[v]} for v in ms_var},
+        "variant_first_pair_s": first_pair_s,
+        "grad_cosine_variant_vs_default": cos_var,
+        # dynamo graphs compiled in this process: after timing, and after 2 updates of a second
+        # module of each compiled agent (equal: the second build compiled nothing)
+        "graphs_compiled": {"after_timing": graphs_before,
+                            "after_second_builds": compilation.graphs_compiled()},
         # every agent's update against RAD's, at the same batch (128) and in the same rounds
         "over_rad": {n: ms[n] / ms["rad"] for n in names} if "rad" in ms else None,
         "over_rad_bf16": {n: ms_bf16[n] / ms_bf16["rad"] for n in ms_bf16} if "rad" in ms_bf16 else None,
         "rad_over_encoder": ms["rad"] / fb_ms if "rad" in ms else None,
+        "rad_over_encoder_by_precision": {p: ms_prec[p]["rad"] / fb[p] for p in ms_prec if "rad" in ms_prec[p]},
         "s2r_over_rad": ms["s2r"] / ms["rad"] if {"rad", "s2r"} <= ms.keys() else None,
-        "lightning_overhead": lo.get("rad", lo[names[-1]]),
-        "lightning_overhead_agent": "rad" if "rad" in lo else names[-1],
+        "lightning_overhead": lo.get("rad", lo[names[-1]]) if lo else None,
+        "lightning_overhead_agent": ("rad" if "rad" in lo else names[-1]) if lo else None,
         "lightning_overhead_by_agent": lo,
         "passes": passes,
         "page_faults_per_update": {n: statistics.median(faults[n]) for n in names},
-        "lightning_page_faults_per_update": {n: statistics.median(light_faults[n]) for n in names},
+        "lightning_page_faults_per_update": {n: statistics.median(light_faults[n]) for n in lms},
         "encoder_fwd_bwd_page_faults": statistics.median(enc_faults),
     }
     if {"rad", "s2r"} <= passes.keys():
@@ -504,24 +609,9 @@ def run(names: list[str], plan: Plan, quick: bool, threads: int, seed: int, bf16
         result["s2r_passes_as_expected"] = extra == expected_s2r_extra(
             BATCH, agents["s2r"].module.n_views
         )
-    goals: dict[str, bool | None] = {
-        "rad_over_encoder<=2.2": None
-        if result["rad_over_encoder"] is None
-        else result["rad_over_encoder"] <= GOALS["rad_over_encoder"],
-        "s2r_over_rad<=2.5": None
-        if result["s2r_over_rad"] is None
-        else result["s2r_over_rad"] <= GOALS["s2r_over_rad"],
-    }
-    for n, v in lo.items():
-        goals[f"lightning_{n}_within_3%"] = abs(v - 1.0) < GOALS["lightning_overhead"]
-    for n in ("rad", "s2r"):
-        if n in result["bf16_over_fp32"]:
-            goals[f"{n}_bf16_over_fp32<=0.5"] = result["bf16_over_fp32"][n] <= GOALS["bf16_over_fp32"]
-    for n, cos in result["grad_cosine_bf16_vs_fp32"].items():
-        goals[f"{n}_grad_cosine>=0.99"] = bool(cos) and min(cos.values()) >= GOALS["grad_cosine"]
+    result["goals"] = goals(result)
     result.update(
         {
-            "goals": goals,
             "samples": {
                 "rounds": plan.rounds,
                 "pairs_per_round": {n: plan.pairs[n] for n in names},
@@ -547,9 +637,42 @@ def run(names: list[str], plan: Plan, quick: bool, threads: int, seed: int, bf16
     return result
 
 
+def goals(result: dict[str, Any]) -> dict[str, bool | None]:
+    """Each goal met or not (None: not measured). The bf16 ms goals count only where bf16 is
+    native (oneDNN's check): elsewhere bf16 is emulated and its figures say nothing of them."""
+    g: dict[str, bool | None] = {}
+
+    def at_most(key: str, value: float | None, limit: float) -> None:
+        g[key] = None if value is None else value <= limit
+
+    at_most(f"rad_over_encoder<={GOALS['rad_over_encoder']}", result["rad_over_encoder"], GOALS["rad_over_encoder"])
+    at_most(f"s2r_over_rad<={GOALS['s2r_over_rad']}", result["s2r_over_rad"], GOALS["s2r_over_rad"])
+    for n, v in result["lightning_overhead_by_agent"].items():
+        g[f"lightning_{n}_within_3%"] = abs(v - 1.0) < GOALS["lightning_overhead"]
+    native = result["cpu"]["mkldnn_bf16"]
+    bf16_ms = result["ms_per_update_by_precision"].get("bf16-mixed", {})
+    for n in ("rad", "s2r"):
+        if n in result["bf16_over_fp32"]:
+            g[f"{n}_bf16_over_fp32<=0.5"] = result["bf16_over_fp32"][n] <= GOALS["bf16_over_fp32"]
+        limit = GOALS[f"{n}_bf16_ms"]
+        at_most(f"{n}_bf16_ms<={limit:g}", bf16_ms.get(n) if native else None, limit)
+    for prec, fractions in result["conv_fraction_of_gemm"].items():
+        key = f"rad_conv_fraction_of_gemm_{prec}>=0.3"
+        if prec == "bf16-mixed" and not native:  # emulated bf16: the fraction says nothing
+            g[key] = None
+        elif fractions.get("rad") is not None:
+            g[key] = fractions["rad"] >= GOALS["conv_fraction_of_gemm"]
+    for n, cos in result["grad_cosine_bf16_vs_fp32"].items():
+        g[f"{n}_grad_cosine>=0.99"] = _min_ok(cos, GOALS["grad_cosine"])
+    for v, per_agent in result["grad_cosine_variant_vs_default"].items():
+        for n, cos in per_agent.items():
+            g[f"{n}_{v}_grad_cosine>=0.999"] = _min_ok(cos, GOALS["variant_grad_cosine"])
+    return g
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="one round, fewer pairs (< 1 min)")
+    parser.add_argument("--quick", action="store_true", help="one round, fewer pairs")
     parser.add_argument(
         "--agents", default=",".join(AGENTS), help=f"comma-separated subset of {','.join(AGENTS)}"
     )
@@ -562,6 +685,9 @@ def main() -> None:
     )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--no-bf16", action="store_true", help="time 32-true only (no bf16-mixed agents)")
+    parser.add_argument("--no-lightning", action="store_true", help="direct calls only (no Trainer.fit timing)")
+    parser.add_argument("--variants", default="", help=f"comma-separated builds timed against the default: {','.join(VARIANTS)}")
+    parser.add_argument("--variant-agents", default="rad,s2r", help="the agents (of --agents) the variants are built for")
     parser.add_argument(
         "--default-malloc",
         action="store_true",
@@ -574,6 +700,9 @@ def main() -> None:
     unknown = {s.strip() for s in args.agents.split(",")} - set(AGENTS)
     if unknown or not names:
         parser.error(f"--agents: unknown {sorted(unknown)}; allowed: {','.join(AGENTS)}")
+    variants = tuple(v.strip() for v in args.variants.split(",") if v.strip())
+    if set(variants) - VARIANTS.keys():
+        parser.error(f"--variants: unknown {sorted(set(variants) - VARIANTS.keys())}; allowed: {','.join(VARIANTS)}")
     plan = QUICK if args.quick else FULL
     if args.rounds is not None:
         plan = Plan(args.rounds, plan.gemm_reps, plan.encoder_reps, plan.pairs)
@@ -584,7 +713,9 @@ def main() -> None:
     warnings.filterwarnings("ignore", message=".*does not have many workers.*")
     warnings.filterwarnings("ignore", message=".*dataloader_iter.*")
     warnings.filterwarnings("ignore", message=".*LeafSpec.*")
-    result = run(names, plan, args.quick, args.threads, args.seed, bf16=not args.no_bf16)
+    result = run(names, plan, args.quick, args.threads, args.seed, bf16=not args.no_bf16,
+                 variants=variants, variant_agents=tuple(s.strip() for s in args.variant_agents.split(",")),
+                 lightning=not args.no_lightning)
     result["malloc_tuned"] = malloc_tuned
     print(json.dumps(result))
 

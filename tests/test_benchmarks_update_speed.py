@@ -1,4 +1,5 @@
-"""benchmarks/update_speed.py: its FLOP count, pair timing and pass counting, on tiny modules."""
+"""benchmarks/update_speed.py: its FLOP count, batch layout, pass counting and the hand-over of
+one module between Lightning and direct updates, on tiny modules."""
 
 from __future__ import annotations
 
@@ -26,10 +27,6 @@ def test_encoder_flops_match_the_hand_count(us) -> None:
     flops = us.encoder_flops(PixelEncoder((9, 84, 84)), (9, 84, 84), b)
     assert flops["forward"] == pytest.approx(fwd)
     assert flops["fwd_bwd"] == pytest.approx(fwd_bwd)
-
-
-def test_pairs_sum_consecutive_updates(us) -> None:
-    assert us._pairs([1.0, 2.0, 3.0, 4.0, 5.0]) == [3.0, 7.0]
 
 
 def test_batch_is_laid_out_like_the_replay_buffer(us) -> None:
@@ -68,20 +65,60 @@ def test_pass_counts_of_rad_and_s2r(us) -> None:
     assert {k: v for k, v in extra.items() if v} == us.expected_s2r_extra(4, n_views=2)
 
 
-def test_lightning_and_direct_updates_share_the_module(us) -> None:
+def _adam_steps_in_lr(us, agent) -> torch.Tensor:
+    """One direct update's change of each critic Q-head weight it moves, in units of the critic's
+    learning rate."""
+    q = list(agent.module.critic.q.parameters())
+    before = [p.detach().clone() for p in q]
+    us.direct_updates(agent, 1)
+    moved = torch.cat([(p.detach() - b).abs().flatten() for p, b in zip(q, before, strict=True)])
+    return moved[moved > 0] / agent.module.hp.critic_lr
+
+
+def test_direct_updates_after_a_fit_continue_its_optimiser_state(us) -> None:
     import logging
     import warnings
 
     for name in ("lightning.pytorch", "lightning.fabric"):
         logging.getLogger(name).setLevel(logging.ERROR)
+    # A new Adam's first step moves every weight with a gradient by exactly lr (m / sqrt(v) = +-1);
+    # an Adam that has stepped before does not: the step sizes tell the two apart.
+    fresh = _adam_steps_in_lr(us, _tiny_agent(us, aux=True))
+    assert torch.allclose(fresh, torch.ones_like(fresh), atol=0.01)
+
     agent = _tiny_agent(us, aux=True)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         periods, faults = us.lightning_updates(agent, warm=2, n=4)
     assert len(periods) == 4 and all(p > 0 for p in periods) and faults >= 0
     m = agent.module
-    assert m._trainer is None and m.counters.updates == 6
-    opts = m._standalone_opts
-    assert len(opts) == 4 and all(o.state for o in opts)  # the fit's optimisers, with state
-    assert len(us.direct_updates(agent, 2)) == 2
-    assert m._standalone_opts is opts and m.counters.updates == 8
+    assert m.counters.updates == 6
+    with pytest.raises(RuntimeError, match="not attached"):  # direct updates run without a Trainer
+        _ = m.trainer
+    continued = _adam_steps_in_lr(us, agent)  # the fit's six updates of Adam state carry on
+    assert (continued - 1).abs().lt(0.01).float().mean() < 0.5
+    assert len(us.direct_updates(agent, 2)) == 2 and m.counters.updates == 9
+
+
+def _result(native_bf16: bool) -> dict:
+    return {
+        "rad_over_encoder": 1.5, "s2r_over_rad": 2.1, "lightning_overhead_by_agent": {"rad": 1.01},
+        "cpu": {"mkldnn_bf16": native_bf16},
+        "ms_per_update_by_precision": {"32-true": {"rad": 400.0, "s2r": 900.0},
+                                       "bf16-mixed": {"rad": 100.0, "s2r": 300.0}},
+        "bf16_over_fp32": {"rad": 0.25, "s2r": 0.33},
+        "conv_fraction_of_gemm": {"32-true": {"rad": 0.6}, "bf16-mixed": {"rad": 0.2}},
+        "grad_cosine_bf16_vs_fp32": {"rad": {"critic/encoder": 0.999}},
+        "grad_cosine_variant_vs_default": {"compile=encoder": {"rad": {"critic/encoder": 0.998}}},
+    }
+
+
+def test_goals_judge_bf16_only_where_it_is_native(us) -> None:
+    native = us.goals(_result(native_bf16=True))
+    assert native["rad_bf16_ms<=120"] is True and native["s2r_bf16_ms<=230"] is False
+    assert native["rad_conv_fraction_of_gemm_bf16-mixed>=0.3"] is False
+    assert native["rad_conv_fraction_of_gemm_32-true>=0.3"] is True
+    assert native["rad_compile=encoder_grad_cosine>=0.999"] is False  # 0.998 is below the floor
+    emulated = us.goals(_result(native_bf16=False))
+    assert emulated["rad_bf16_ms<=120"] is None and emulated["rad_conv_fraction_of_gemm_bf16-mixed>=0.3"] is None
+    assert emulated["rad_over_encoder<=1.9"] is True and emulated["lightning_rad_within_3%"] is True

@@ -9,7 +9,12 @@ strategy: auto               # auto | ddp | ddp_spawn
 # when the MLPs ran in it). auto = bf16-mixed where bf16 is native (CPU AMX / AVX512-BF16, CUDA
 # compute capability >= 8), else 32-true. See s2r_lightning/precision.py and docs/benchmarks.md.
 precision: 32-true
-channels_last: null          # NHWC convolutions: null = with bf16-mixed only (faster there; not in fp32) | true | false
+channels_last: null          # NHWC convolutions: null = with bf16-mixed only | true | false (docs/benchmarks.md)
+# torch.compile of the update (s2r_lightning/compilation.py): off | encoder (the conv trunks) |
+# update (the trunks and each loss's forward as one graph). Each graph compiles once per process
+# at its first call (10-30 s on a CPU; needs a C++ compiler). On a 2-core AVX2 EPYC in fp32 no
+# mode was faster than eager beyond the run-to-run noise (docs/benchmarks.md); GPUs: not measured.
+compile: "off"             # quoted: YAML 1.1 reads a bare off as false
 deterministic: false         # true: deterministic kernels (bit-exact reruns on the CPU)
 # torch intra-op threads of this process. auto: the cores in its CPU affinity divided by the jobs
 # sharing them (S2R_JOBS_SHARING_CPUS, set by the campaign), at least 1. `make sweep LAUNCHER=local`

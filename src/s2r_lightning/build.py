@@ -114,12 +114,14 @@ def aux_loss(
 def module(cfg: DictConfig, *, obs_shape: tuple[int, ...], action_dim: int, **overrides: Any) -> SACModule:
     """The agent of `cfg` for an env of these shapes (fresh weights: the aux loss is built first,
     then the module, from the global torch RNG). `overrides` are SACModule keyword arguments
-    (counters, precision, channels_last, ...)."""
+    (counters, precision, channels_last, compile_mode, ...)."""
     kwargs: dict[str, Any] = {
         "obs_shape": tuple(obs_shape), "action_dim": int(action_dim), "hp": hyper(cfg),
         "aux": aux_loss(cfg, feature_dim=int(cfg.agent.feature_dim), action_dim=int(action_dim),
                         obs_shape=tuple(obs_shape)),
         "log_every": int(cfg.logger.log_every),
+        # a checkpoint's config from before trainer.compile existed ran eagerly
+        "compile_mode": str(OmegaConf.select(cfg, "trainer.compile", default="off")),
     }
     kwargs.update(overrides)
     return SACModule(**kwargs)

@@ -17,6 +17,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from s2r_lightning import compilation
 from s2r_lightning.clock import TrainClock
 from s2r_lightning.counters import Counters
 from s2r_lightning.data.augment import eval_transform, make_views
@@ -27,7 +28,12 @@ from s2r_lightning.losses.sac import actor_loss, alpha_loss, critic_loss, soft_t
 from s2r_lightning.metrics_log import MetricAccumulator, NonFiniteLossError
 from s2r_lightning.nets.actor import Actor
 from s2r_lightning.nets.critic import Critic
-from s2r_lightning.nets.encoder import IdentityEncoder, PixelEncoder, set_encoder_precision
+from s2r_lightning.nets.encoder import (
+    ConvTrunk,
+    IdentityEncoder,
+    PixelEncoder,
+    set_encoder_precision,
+)
 from s2r_lightning.precision import PRECISIONS
 
 Metrics = dict[str, torch.Tensor]
@@ -67,6 +73,24 @@ def frozen(module: nn.Module) -> Iterator[None]:
             p.requires_grad_(True)
 
 
+def align_state_layout(opt: torch.optim.Optimizer) -> None:
+    """Give every state tensor of `opt` shaped like its parameter the parameter's strides
+    (values kept). Fused Adam walks parameter, gradient and state memory in one order: a state
+    tensor in another layout (NCHW moments of an NHWC conv weight) is silently misread."""
+    for group in opt.param_groups:
+        for p in group["params"]:
+            for key, t in opt.state.get(p, {}).items():
+                if isinstance(t, torch.Tensor) and t.shape == p.shape and t.stride() != p.stride():
+                    opt.state[p][key] = torch.empty_like(p, dtype=t.dtype).copy_(t)
+
+
+def _aux_graph(
+    aux: AuxLoss, batch: AuxBatch, encoder: nn.Module, target_encoder: nn.Module
+) -> tuple[torch.Tensor, Metrics]:
+    """The aux loss's forward (through nn.Module's call: its hooks run), compilable as one graph."""
+    return aux(batch, encoder, target_encoder)
+
+
 class SACModule(L.LightningModule):
     """SAC with manual optimisation (Eqs. 1-4) and an optional auxiliary loss (Algorithm 1)."""
 
@@ -81,10 +105,13 @@ class SACModule(L.LightningModule):
         log_every: int = 100,
         precision: str = "32-true",
         channels_last: bool | None = None,
+        compile_mode: str = "off",
     ) -> None:
         """precision: the resolved policy, `32-true` or `bf16-mixed` (encoder-only bf16, see
         s2r_lightning.precision). channels_last: NHWC convolutions; None = with bf16 only (on
-        Sapphire Rapids NHWC made bf16 updates 1.25x faster and fp32 ones no faster)."""
+        Sapphire Rapids NHWC made bf16 updates 1.25x faster and fp32 ones no faster; on an AVX2
+        EPYC fp32 neither, beyond the run-to-run noise; see docs/benchmarks.md). compile_mode: trainer.compile,
+        `off` | `encoder` | `update` (s2r_lightning.compilation)."""
         super().__init__()
         if precision not in PRECISIONS[:2]:
             raise ValueError(f"precision={precision!r} is invalid; allowed: {', '.join(PRECISIONS[:2])}")
@@ -127,6 +154,7 @@ class SACModule(L.LightningModule):
         # After aux is attached: the policy reaches every encoder (online, target, aux).
         bf16 = precision == "bf16-mixed"
         set_encoder_precision(self, bf16=bf16, channels_last=bf16 if channels_last is None else channels_last)
+        self.set_compile_mode(compile_mode)
         # Views drawn per sample: the aux's, and DrQ's M (of s) and K (of s') share them.
         self.n_views = max(aux.n_views if aux is not None else 1, hp.critic_views, hp.target_views)
         self.obs_shape, self.action_dim = tuple(int(d) for d in obs_shape), int(action_dim)
@@ -143,6 +171,15 @@ class SACModule(L.LightningModule):
         #: False: an update computes its losses (and calls on_loss) but neither backpropagates
         #: nor steps them: the weights and optimiser state stay as they are
         self.apply_steps = True
+
+    def set_compile_mode(self, mode: str) -> None:
+        """trainer.compile from the next call on (s2r_lightning.compilation): `off`, `encoder`
+        (every conv trunk: the online one, tied to the actor's, the target's, an aux's) or
+        `update` (the trunks and each loss's forward as one graph)."""
+        self.compile_mode = compilation.check_mode(mode)
+        for trunk in self.modules():
+            if isinstance(trunk, ConvTrunk):
+                trunk.compiled = mode != "off"
 
     # ----------------------------------------------------------------------------- optimisers
     def configure_optimizers(self) -> list[torch.optim.Optimizer]:
@@ -251,21 +288,36 @@ class SACModule(L.LightningModule):
             size=hp.crop_size, share_next=hp.share_next_crop, pad=hp.shift_pad,
         )
 
-    @torch.no_grad()  # the TD target is a label: nothing may learn from computing it
+    @property
+    def _compile_losses(self) -> bool:
+        """Whether each loss's forward runs as one compiled graph (trainer.compile=update)."""
+        return self.compile_mode == "update"
+
     def _td_target(self, batch: ReplayBatch, next_views: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """(target (B, 1), the target encoder's features (B, F) of next_views[0], for the aux).
+        """(target (B, 1), the target encoder's features (B, F) of next_views[0], for the aux)."""
+        return compilation.call(
+            SACModule._td_target_graph, self._compile_losses, self,
+            batch.reward, batch.not_done, batch.discount, next_views,
+        )
+
+    @torch.no_grad()  # the TD target is a label: nothing may learn from computing it
+    def _td_target_graph(
+        self, reward: torch.Tensor, not_done: torch.Tensor, discount: torch.Tensor, next_views: torch.Tensor,
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """reward / not_done / discount (B, 1), next_views (V, B, S*C, crop, crop) -> (target
+        (B, 1), target features (B, F) of next_views[0]).
 
         K views of s' (DrQ; 1 otherwise) go through the target path as one (K*B) batch,
         view-major; the target is averaged over them (DrQ)."""
-        k, b = self.hp.target_views, batch.obs.shape[0]
+        k, b = self.hp.target_views, reward.shape[0]
         next_obs = next_views[:k].flatten(0, 1)
         next_h = self.critic.encoder.convs(next_obs)
         _, next_action, next_log_pi, _ = self.actor(self.actor_encoder.head(next_h))
         target_feat = self.critic_target.encoder(next_obs)
         tq1, tq2 = self.critic_target.q(target_feat, next_action)
         target = soft_td_target(
-            reward=_tile(batch.reward, k), not_done=_tile(batch.not_done, k),
-            discount=_tile(batch.discount, k), target_q1=tq1, target_q2=tq2,
+            reward=_tile(reward, k), not_done=_tile(not_done, k),
+            discount=_tile(discount, k), target_q1=tq1, target_q2=tq2,
             next_log_pi=next_log_pi, alpha=self.alpha,
         )
         return target.view(k, b, 1).mean(0), target_feat[:b]
@@ -274,28 +326,45 @@ class SACModule(L.LightningModule):
         """The critic loss, the only RL loss that trains the encoder. M views of s (DrQ; 1
         otherwise): the mean squared error over the (M*B) rows is the loss averaged over them."""
         m = self.hp.critic_views
-        q1, q2 = self.critic(views[:m].flatten(0, 1), _tile(batch.action, m))
-        loss, metrics = critic_loss(q1, q2, _tile(target, m))
+        loss, metrics = compilation.call(
+            SACModule._critic_graph, self._compile_losses, self,
+            views[:m].flatten(0, 1), _tile(batch.action, m), _tile(target, m),
+        )
         enc_norm = self._step(opt.critic, loss, "critic_loss", norm_of=self.critic.encoder)
         if enc_norm is not None:
             metrics["train/encoder_grad_norm"] = enc_norm
         return metrics
 
+    def _critic_graph(
+        self, obs: torch.Tensor, action: torch.Tensor, target: torch.Tensor,
+    ) -> tuple[torch.Tensor, Metrics]:
+        """obs uint8 (N, S*C, crop, crop), action (N, A), target (N, 1) -> (critic loss, metrics)."""
+        q1, q2 = self.critic(obs, action)
+        return critic_loss(q1, q2, target)
+
     def _actor_step(self, opt: Optimizers, obs: torch.Tensor) -> Metrics:
         """The actor loss on view 0 through the critic's Q (frozen), then the temperature."""
-        with torch.no_grad():  # the actor loss must not train the shared encoder (RAD, SAC-AE)
-            h = self.critic.encoder.convs(obs)
-            critic_feat = self.critic.encoder.head(h)
-        _, pi, log_pi, log_std = self.actor(self.actor_encoder.head(h))
         with frozen(self.critic.q):  # dQ/da only: the actor step must not move the critic
-            aq1, aq2 = self.critic.q(critic_feat, pi)
-        a_loss, metrics = actor_loss(log_pi, aq1, aq2, self.alpha)
+            a_loss, metrics, log_pi, log_std = compilation.call(
+                SACModule._actor_graph, self._compile_losses, self, obs
+            )
         self._step(opt.actor, a_loss, "actor_loss")
         t_loss, t_metrics = alpha_loss(self.log_alpha, log_pi, self.target_entropy)
         self._step(opt.alpha, t_loss, "alpha_loss")
         metrics.update(t_metrics)
         metrics["train/log_std"] = log_std.detach().mean()  # a logged value, outside the graph
         return metrics
+
+    def _actor_graph(self, obs: torch.Tensor) -> tuple[torch.Tensor, Metrics, torch.Tensor, torch.Tensor]:
+        """obs uint8 (B, S*C, crop, crop) -> (actor loss, metrics, log_pi (B, 1), log_std (B, A)).
+        Called with critic.q frozen."""
+        with torch.no_grad():  # the actor loss must not train the shared encoder (RAD, SAC-AE)
+            h = self.critic.encoder.convs(obs)
+            critic_feat = self.critic.encoder.head(h)
+        _, pi, log_pi, log_std = self.actor(self.actor_encoder.head(h))
+        aq1, aq2 = self.critic.q(critic_feat, pi)
+        a_loss, metrics = actor_loss(log_pi, aq1, aq2, self.alpha)
+        return a_loss, metrics, log_pi, log_std
 
     def _aux_step(
         self, opt: Optimizers, batch: ReplayBatch, views: torch.Tensor, next_views: torch.Tensor,
@@ -308,7 +377,9 @@ class SACModule(L.LightningModule):
             views=views, next_views=next_views, action=batch.action, reward=batch.reward,
             not_done=batch.not_done, target_next_feat=target_next_feat,
         )
-        loss, metrics = self.aux(aux_batch, self.critic.encoder, self.critic_target.encoder)
+        loss, metrics = compilation.call(
+            _aux_graph, self._compile_losses, self.aux, aux_batch, self.critic.encoder, self.critic_target.encoder
+        )
         norm = self._step(opt.aux, loss, "aux_loss", norm_of=self.critic.encoder, extra=opt.extra_encoder)
         if norm is not None:
             metrics["train/aux_encoder_grad_norm"] = norm
@@ -358,6 +429,11 @@ class SACModule(L.LightningModule):
     # ----------------------------------------------------------------------------- logging
     def on_train_start(self) -> None:
         self.clock.start_segment()
+        # After Lightning restored the optimisers: a checkpoint written in another layout (NHWC
+        # with bf16-mixed, NCHW in fp32: `precision=auto` resumed on another machine) left Adam
+        # state strided unlike its parameters.
+        for opt in self._optimizers():
+            align_state_layout(opt)
 
     def elapsed_s(self) -> float:
         """Wall seconds of training so far, over every segment of a resumed run."""
@@ -401,4 +477,4 @@ class SACModule(L.LightningModule):
         self.clock.base_s = float(checkpoint.get("elapsed_s", 0.0))
 
 
-__all__ = ["SACHyper", "SACModule", "NonFiniteLossError", "frozen"]
+__all__ = ["SACHyper", "SACModule", "NonFiniteLossError", "align_state_layout", "frozen"]

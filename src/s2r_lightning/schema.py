@@ -104,6 +104,7 @@ class TrainerSchema:
     strategy: str = MISSING
     precision: str = MISSING
     channels_last: bool | None = MISSING
+    compile: str = MISSING  # off | encoder | update (s2r_lightning.compilation)
     deterministic: bool = MISSING
     threads: Any = MISSING  # auto | an integer (OmegaConf 2.3 has no Union): config.validate checks it
 

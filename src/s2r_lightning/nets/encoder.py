@@ -9,6 +9,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
+from s2r_lightning import compilation
 from s2r_lightning.nets.init import weight_init
 from s2r_lightning.precision import encoder_autocast
 
@@ -30,6 +31,7 @@ class ConvTrunk(nn.Module):
     `compute_dtype` is bf16 (set by `set_encoder_precision`; weights stay fp32 masters).
     `channels_last`: the input (and the weights, once set) in NHWC, oneDNN's / cuDNN's native
     layout for convolutions; the flattened output keeps the NCHW order the fc was built for.
+    `compiled`: run through a process-wide torch.compile twin (trainer.compile, compilation.py).
     """
 
     def __init__(self, in_channels: int, image_size: int, *, num_layers: int = 4, num_filters: int = 32) -> None:
@@ -41,14 +43,19 @@ class ConvTrunk(nn.Module):
         self.out_dim = num_filters * conv_out_size(image_size, num_layers) ** 2
         self.compute_dtype: torch.dtype | None = None
         self.channels_last = False
+        self.compiled = False
         self.apply(weight_init)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return compilation.call(ConvTrunk.eager_forward, self.compiled, self, obs)
+
+    def eager_forward(self, obs: torch.Tensor) -> torch.Tensor:
         with encoder_autocast(obs.device, self.compute_dtype):
             # /255 in fp32 (exact for uint8); autocast casts it for the first conv. The dtype and
-            # layout change are one copy.
+            # layout change are one copy (copy=True: never the caller's tensor, which div_ would
+            # overwrite), divided in place: one image-sized fp32 buffer per pass, not two.
             fmt = torch.channels_last if self.channels_last else torch.preserve_format
-            x = obs.to(torch.float32, memory_format=fmt) / 255.0
+            x = obs.to(torch.float32, memory_format=fmt, copy=True).div_(255.0)
             return self.net(x).flatten(1)
 
 
