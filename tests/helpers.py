@@ -4,9 +4,11 @@ scripts as modules and interrupted CLI runs (tiny shapes so everything runs fast
 from __future__ import annotations
 
 import importlib.util
+import signal
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 from types import ModuleType
 
@@ -104,3 +106,15 @@ def interrupt_after_first_checkpoint(cmd: list[str], run_dir: Path, cwd: Path, s
     proc.send_signal(sig)
     out, err = proc.communicate(timeout=120)
     return proc.returncode, out.decode(), err.decode()
+
+
+def killed_and_resumed(cli: Callable[..., list[str]], tmp_path: Path, timeout: float = 300) -> tuple[Path, Path]:
+    """(ref, run): `cli(run_dir, *extra)` run once uninterrupted into tmp_path/ref, and once into
+    tmp_path/run killed (SIGKILL) after its first periodic checkpoint, then resumed to the end."""
+    ref, run = tmp_path / "ref", tmp_path / "run"
+    subprocess.run(cli(ref), cwd=tmp_path, check=True, capture_output=True, timeout=timeout)
+    code, _, _ = interrupt_after_first_checkpoint(cli(run), run, tmp_path, signal.SIGKILL)
+    assert code == -signal.SIGKILL
+    done = subprocess.run(cli(run, "resume=last"), cwd=tmp_path, capture_output=True, text=True, timeout=timeout)
+    assert done.returncode == 0, done.stderr[-3000:]
+    return ref, run

@@ -3,14 +3,12 @@ training run with compile on that resumes bit-exact after a kill."""
 
 from __future__ import annotations
 
-import signal
-import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 import torch
-from helpers import TINY, interrupt_after_first_checkpoint, random_batch
+from helpers import TINY, killed_and_resumed, random_batch
 
 from s2r_lightning import compilation, precision
 from s2r_lightning.compare import first_difference, metric_rows
@@ -77,14 +75,7 @@ def cli(run_dir: Path, mode: str, *extra: str) -> list[str]:
 @pytest.mark.integration
 def test_compiled_run_killed_and_resumed_equals_the_uninterrupted_run(tmp_path: Path) -> None:
     # `update` runs every graph there is: the losses' and the trunk's own (acting, evaluation)
-    mode = "update"
-    ref = tmp_path / "ref"
-    subprocess.run(cli(ref, mode), cwd=tmp_path, check=True, capture_output=True, timeout=600)
-    run = tmp_path / "run"
-    code, _, _ = interrupt_after_first_checkpoint(cli(run, mode), run, tmp_path, signal.SIGKILL)
-    assert code == -signal.SIGKILL
-    done = subprocess.run(cli(run, mode, "resume=last"), cwd=tmp_path, capture_output=True, text=True, timeout=600)
-    assert done.returncode == 0, done.stderr[-3000:]
+    ref, run = killed_and_resumed(lambda run_dir, *extra: cli(run_dir, "update", *extra), tmp_path, timeout=600)
     # same losses, returns, counters and final parameters as the run that was never stopped
     assert first_difference(ref, run) is None
     assert len(metric_rows(run)) > 10

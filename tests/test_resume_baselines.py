@@ -2,13 +2,11 @@
 
 from __future__ import annotations
 
-import signal
-import subprocess
 import sys
 from pathlib import Path
 
 import pytest
-from helpers import TINY, interrupt_after_first_checkpoint
+from helpers import TINY, killed_and_resumed
 
 from s2r_lightning.compare import first_difference, metric_rows
 
@@ -25,13 +23,7 @@ def cli(agent: str, run_dir: Path, *extra: str) -> list[str]:
 
 @pytest.mark.parametrize("agent", sorted(OWN))
 def test_baseline_killed_and_resumed_equals_the_uninterrupted_run(tmp_path: Path, agent: str) -> None:
-    ref = tmp_path / "ref"
-    subprocess.run(cli(agent, ref), cwd=tmp_path, check=True, capture_output=True, timeout=300)
-    run = tmp_path / "run"
-    code, _, _ = interrupt_after_first_checkpoint(cli(agent, run), run, tmp_path, signal.SIGKILL)
-    assert code == -signal.SIGKILL
-    done = subprocess.run(cli(agent, run, "resume=last"), cwd=tmp_path, capture_output=True, text=True, timeout=300)
-    assert done.returncode == 0, done.stderr[-3000:]
+    ref, run = killed_and_resumed(lambda run_dir, *extra: cli(agent, run_dir, *extra), tmp_path)
     # same losses (the baseline's own terms included), returns, counters and final parameters
     assert first_difference(ref, run) is None
     assert any(r.get(OWN[agent], "") != "" for r in metric_rows(run))
