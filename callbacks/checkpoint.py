@@ -21,7 +21,7 @@ import lightning as L
 import torch
 from lightning.pytorch.plugins.io import TorchCheckpointIO
 
-from s2r_lightning import ddp
+from s2r_lightning import ddp, rundir
 from s2r_lightning.counters import crossed
 from s2r_lightning.data.datamodule import rank_sidecar
 from s2r_lightning.errors import ResourceError, free_bytes, gib
@@ -130,7 +130,7 @@ class EnvStepCheckpoint(L.Callback):
 
     @property
     def best_path(self) -> Path:
-        return self.directory / "best.ckpt"
+        return self.directory / rundir.BEST_CHECKPOINT
 
     def save(self, trainer: L.Trainer, pl_module: Any) -> Path:
         """Checkpoint now (all ranks call this). Refuses after a non-finite loss."""

@@ -56,6 +56,20 @@ def test_a_start_that_never_checkpointed_does_not_block_the_directory(tmp_path: 
     assert (run_dir / rundir.ABANDONED / "metrics.csv").read_text() == "env_step\n8\n"
 
 
+def test_an_abandoned_start_takes_its_best_checkpoint_with_it(tmp_path: Path) -> None:
+    run_dir = tmp_path / "run"
+    (run_dir / "checkpoints").mkdir(parents=True)
+    (run_dir / "metrics.csv").write_text("env_step\n8\n")
+    # save_best writes at the evaluation at env step 0, before any periodic checkpoint
+    (run_dir / "checkpoints" / "best.ckpt").write_bytes(b"the earlier attempt's best")
+    start = rundir.decide_start(run_dir, None)
+    assert start.abandon and start.checkpoint is None
+    rundir.abandon_outputs(run_dir)
+    assert not (run_dir / "checkpoints" / "best.ckpt").exists()
+    assert (run_dir / rundir.ABANDONED / "checkpoints" / "best.ckpt").read_bytes() == b"the earlier attempt's best"
+    assert (run_dir / rundir.ABANDONED / "metrics.csv").is_file()
+
+
 def test_resume_auto_starts_afresh_where_there_is_nothing_to_resume(tmp_path: Path) -> None:
     run_dir = tmp_path / "run"
     proc = cli(run_dir, "resume=auto", cwd=tmp_path)

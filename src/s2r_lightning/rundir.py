@@ -28,6 +28,9 @@ LOCK_NAME = ".lock"
 #: what a run writes into its directory (besides the lock and checkpoints)
 RUN_OUTPUTS = ("config.yaml", "metrics.csv", "eval.csv", "tensorboard", "videos", "replay", "wandb", "wandb_run_id")
 ABANDONED = "abandoned_start"
+#: the best evaluation's checkpoint (checkpoint.save_best): written at an evaluation, so an attempt
+#: killed before its first periodic checkpoint can leave one
+BEST_CHECKPOINT = "best.ckpt"
 
 
 class RunDirError(ValueError):
@@ -171,7 +174,9 @@ def decide_start(run_dir: Path, resume: str | None) -> Start:
 
 def abandon_outputs(run_dir: Path) -> None:
     """Move an earlier, never-checkpointed attempt's outputs to run_dir/abandoned_start/ (the
-    previous abandoned attempt there is replaced): nothing of it is deleted outright."""
+    previous abandoned attempt there is replaced): nothing of it is deleted outright. Its
+    best.ckpt goes too (to abandoned_start/checkpoints/): left in place, it would pass for the new
+    attempt's best until the new attempt's first evaluation."""
     dest = run_dir / ABANDONED
     if dest.exists():
         shutil.rmtree(dest)
@@ -180,6 +185,10 @@ def abandon_outputs(run_dir: Path) -> None:
         src = run_dir / name
         if src.exists():
             src.rename(dest / name)
+    best = run_dir / "checkpoints" / BEST_CHECKPOINT
+    if best.is_file():
+        (dest / "checkpoints").mkdir()
+        best.rename(dest / "checkpoints" / BEST_CHECKPOINT)
 
 
 def clean_orphans(ckpt_dir: Path) -> list[Path]:
