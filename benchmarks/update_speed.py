@@ -459,6 +459,8 @@ def run(names: list[str], plan: Plan, quick: bool, threads: int, seed: int, bf16
     # own module for their timed updates, then off again, in the same rounds.
     var = {v: [n for n in names if n in variant_agents and cfgs[n].agent.obs == "pixels"] for v in variants}
     direct_var: dict[str, dict[str, list[float]]] = {v: {n: [] for n in var[v]} for v in var}
+    # the default's own pairs, timed alternately with each variant's
+    direct_var_base: dict[str, dict[str, list[float]]] = {v: {n: [] for n in var[v]} for v in var}
     first_pair_s: dict[str, dict[str, float]] = {v: {} for v in var}
     benches = {"32-true": EncoderBench(seed)}
     if bf16:
@@ -511,7 +513,13 @@ def run(names: list[str], plan: Plan, quick: bool, threads: int, seed: int, bf16
                 configure(agent.module, **{**DEFAULT_SETTINGS, **VARIANTS[v]})
                 if r == 0:  # warm-up; for compile variants the pair that compiles its graphs
                     first_pair_s[v][n] = sum(direct_updates(agent, 2))
-                direct_var[v][n] += _pairs(direct_updates(agent, k))
+                # Default and variant pair by pair, so a slow drift of the shared CPU's speed
+                # (10-15 % between runs minutes apart) hits both sides of the ratio alike.
+                for _ in range(plan.pairs[n]):
+                    configure(agent.module, **DEFAULT_SETTINGS)
+                    direct_var_base[v][n] += _pairs(direct_updates(agent, 2))
+                    configure(agent.module, **{**DEFAULT_SETTINGS, **VARIANTS[v]})
+                    direct_var[v][n] += _pairs(direct_updates(agent, 2))
                 configure(agent.module, **DEFAULT_SETTINGS)
             if r == plan.rounds - 1 and n in pixel:  # profiles last: every agent is warm
                 shares["32-true"][n] = update_profile.shares(lambda a=agent: direct_updates(a, 2))
@@ -580,7 +588,9 @@ def run(names: list[str], plan: Plan, quick: bool, threads: int, seed: int, bf16
         "conv_fraction_of_gemm": {prec: {n: b["conv_fraction_of_gemm"] for n, b in d.items()}
                                   for prec, d in by_prec.items()},
         "ms_per_update_by_variant": ms_var,
-        "variant_over_default": {v: {n: ms_var[v][n] / ms[n] for n in ms_var[v]} for v in ms_var},
+        # against the default's pairs alternated with the variant's (not ms_per_update)
+        "variant_over_default": {v: {n: _ms(direct_var[v][n]) / _ms(direct_var_base[v][n]) for n in var[v]}
+                                 for v in var},
         "variant_first_pair_s": first_pair_s,
         "grad_cosine_variant_vs_default": cos_var,
         # dynamo graphs compiled in this process: after timing, and after 2 updates of a second
