@@ -81,10 +81,10 @@ def test_direct_updates_after_a_fit_continue_its_optimiser_state(us) -> None:
 
     for name in ("lightning.pytorch", "lightning.fabric"):
         logging.getLogger(name).setLevel(logging.ERROR)
-    # A new Adam's first step moves every weight with a gradient by exactly lr (m / sqrt(v) = +-1);
-    # an Adam that has stepped before does not: the step sizes tell the two apart.
+    # A new Adam's first step moves a weight by lr * |g| / (|g| + eps): exactly lr but for the few
+    # gradients near eps. An Adam that has stepped before does not: the step sizes tell them apart.
     fresh = _adam_steps_in_lr(us, _tiny_agent(us, aux=True))
-    assert torch.allclose(fresh, torch.ones_like(fresh), atol=0.01)
+    assert (fresh - 1).abs().lt(0.01).float().mean() > 0.95
 
     agent = _tiny_agent(us, aux=True)
     with warnings.catch_warnings():
