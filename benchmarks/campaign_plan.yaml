@@ -14,10 +14,12 @@ jobs:
   # 1. cartpole_swingup, S2R against RAD, seeds 1-5, interleaved so a partial campaign stays paired
   - {task: cartpole_swingup, agent: s2r, seed: 1}
   - {task: cartpole_swingup, agent: rad, seed: 1}
+  # RAD seed 3 ahead of S2R seed 2: on a 2-core CPU a RAD run (~2.5 h) can finish between
+  # interruptions, an S2R run (~6 h) cannot; a started job is resumed where it stands
+  - {task: cartpole_swingup, agent: rad, seed: 3}
   - {task: cartpole_swingup, agent: s2r, seed: 2}
   - {task: cartpole_swingup, agent: rad, seed: 2}
   - {task: cartpole_swingup, agent: s2r, seed: 3}
-  - {task: cartpole_swingup, agent: rad, seed: 3}
   - {task: cartpole_swingup, agent: s2r, seed: 4}
   - {task: cartpole_swingup, agent: rad, seed: 4}
   - {task: cartpole_swingup, agent: s2r, seed: 5}
