@@ -208,6 +208,21 @@ def test_state_dict_roundtrip_same_samples(tmp_path) -> None:
         assert_batches_equal(expected, fresh.sample(32))
 
 
+def test_a_ram_checkpoint_writes_the_filled_slots_from_the_buffer_without_a_copy(tmp_path) -> None:
+    frame = (3, 16, 16)
+    buf = FrameReplayBuffer(capacity=1000, frame_shape=frame, action_dim=2, frame_stack=3, storage="ram")
+    feed(itertools.islice(random_stream(np.random.default_rng(0), 100, 2, frame=frame), 30), buf)
+    frames = buf.state_dict()["storage"]["frames"]
+    assert frames.shape[0] == 30
+    assert frames.data_ptr() == buf._storage.frames.data_ptr()  # the buffer's own bytes, not a copy
+    torch.save(buf.state_dict(), tmp_path / "replay.pt")
+    slot = int(np.prod(frame))
+    size = (tmp_path / "replay.pt").stat().st_size
+    assert 30 * slot <= size < 100 * slot  # the 30 filled slots, not the 1000 allocated
+    restored = torch.load(tmp_path / "replay.pt", weights_only=True)["storage"]["frames"]
+    assert torch.equal(restored, buf._storage.frames[:30])
+
+
 def test_memmap_reopen_gives_same_samples(tmp_path) -> None:
     buf = make_filled("memmap", seed=2, directory=tmp_path / "rb")
     buf.flush()

@@ -188,17 +188,25 @@ def test_slots_filled_are_the_run_s_steps_and_resets_capped_by_capacity(tmp_path
 
 
 def test_a_ram_replay_beyond_available_memory_is_refused_naming_both(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setattr(storage, "memory_available", lambda: 4 * 2**30)
+    monkeypatch.setattr(storage, "memory_available", lambda: 2 * 2**30)
     cfg = replay_cfg(tmp_path, "replay.storage=ram", "steps=1000000", "replay.capacity=100000")
     with pytest.raises(ResourceError) as err:
         build.check_replay_fits(cfg, fake_env(), device=torch.device("cpu"))
     line = str(err.value)
-    # 100000 slots of 3x100x100 B frames + 6 float32 actions + an int64 id, twice, plus the metadata
-    need = 2 * 100000 * (30000 + 24 + 8) + 100000 * (8 + 15)
+    # 100000 slots of 3x100x100 B frames + 6 float32 actions + an int64 id (once: a checkpoint
+    # writes them from the buffer itself), plus the metadata
+    need = 100000 * (30000 + 24 + 8) + 100000 * (8 + 15)
     assert line.startswith(f"replay.storage=ram: the replay needs {need / 2**30:.2f} GiB of memory (100000 frame slots of 30032 B")
-    assert "but 4.00 GiB is available" in line
+    assert "but 2.00 GiB is available" in line
     assert "allowed: replay.storage=memmap" in line and "a smaller replay.capacity=" in line and "\n" not in line
     assert not (tmp_path / "run").exists()
+
+
+def test_a_ram_replay_that_fits_once_is_accepted(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    # 2.8 GiB of slots: a checkpoint writes them from the buffer, so 4 GiB is enough
+    monkeypatch.setattr(storage, "memory_available", lambda: 4 * 2**30)
+    cfg = replay_cfg(tmp_path, "replay.storage=ram", "steps=1000000", "replay.capacity=100000")
+    build.check_replay_fits(cfg, fake_env(), device=torch.device("cpu"))
 
 
 def test_auto_storage_on_a_cpu_is_checked_as_ram(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:

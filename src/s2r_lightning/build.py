@@ -228,12 +228,12 @@ def check_replay_fits(cfg: DictConfig, env: Any, *, device: torch.device) -> Non
                 f"of {per_slot - 8} B) but {gib(free_dev)} is free there; allowed: replay.storage=ram or "
                 f"replay.storage=memmap, {fix}"
             )
-    # host RAM: the slots filled, and a checkpoint's copy of them (a device buffer: only the copy)
-    copies = 2 if kind == "ram" else 1
-    need = local * (filled * per_slot * copies + capacity * (8 + METADATA_BYTES_PER_SLOT))
+    # host RAM: the slots filled (a RAM checkpoint writes them from the buffer itself; a device
+    # buffer's checkpoint copies them to the host)
+    need = local * (filled * per_slot + capacity * (8 + METADATA_BYTES_PER_SLOT))
     available = st.memory_available()
     if available is not None and need > available:
-        held = "held twice while a checkpoint copies them" if kind == "ram" else "copied to the host by each checkpoint"
+        held = "in RAM" if kind == "ram" else "copied to the host by each checkpoint"
         raise ResourceError(
             f"replay.storage={label}: the replay needs {gib(need)} of memory ({filled} frame slots of {per_slot} B"
             f"{ranks}, {held}) but {gib(available)} is available; allowed: replay.storage=memmap (frames on disk "

@@ -177,7 +177,7 @@ class SlotStorage:
         return self.capacity * (per + 4 * self.action_dim) + self.slot_ids.nbytes
 
     def state_dict(self, n_written: int) -> dict:
-        """The data of the first `n_written` physical slots (empty for persistent storage)."""
+        """A host copy of the first `n_written` physical slots (empty for persistent storage)."""
         if self.persistent:
             return {}
         n = min(int(n_written), self.capacity)
@@ -228,6 +228,22 @@ class RamStorage(SlotStorage):
             ) from None
         self.frames, self.actions = (torch.from_numpy(a) for a in self._host)
         self.slot_ids = np.full(self.capacity, -1, dtype=np.int64)
+
+    def state_dict(self, n_written: int) -> dict:
+        """The first `n_written` slots' frames and actions as views of the live arrays, not copies.
+
+        A tensor made from a numpy prefix owns a storage of exactly that prefix, so `torch.save`
+        writes those slots and nothing more, straight from the buffer: a checkpoint needs no
+        second copy of the replay in RAM. The views change when the buffer is written again, so
+        serialise the dict before collecting more (a checkpoint does; nothing writes meanwhile).
+        """
+        n = min(int(n_written), self.capacity)
+        frames, actions = self._host
+        return {
+            "frames": torch.from_numpy(frames[:n]),
+            "actions": torch.from_numpy(actions[:n]),
+            "slot_ids": torch.from_numpy(self.slot_ids[:n].copy()),
+        }
 
 
 class MemmapStorage(SlotStorage):
