@@ -4,7 +4,7 @@ file composes, validates, builds and trains with nothing else changed."""
 from __future__ import annotations
 
 import shutil
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import pytest
@@ -13,13 +13,14 @@ from helpers import random_batch
 from hydra import compose, initialize_config_dir
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING, DictConfig
+from s2r_lightning.callbacks import BetaSchedule
 from torch import nn
 
 from s2r_lightning import build, schema
 from s2r_lightning.checks import check, pos_float
 from s2r_lightning.config import CONF_DIR, ConfigError, validate
 from s2r_lightning.losses import registry
-from s2r_lightning.losses.base import AuxBatch, AuxLoss
+from s2r_lightning.losses.base import AuxBatch, AuxLoss, BetaSchema
 from s2r_lightning.losses.curl import CURLLoss
 from s2r_lightning.losses.dbc import DBCLoss
 from s2r_lightning.losses.s2r import MCEBLoss
@@ -113,3 +114,50 @@ def test_a_new_loss_is_one_class_and_one_agent_file(toy_conf: Path) -> None:
     metrics = module.update(random_batch(8, size=32))
     assert torch.isfinite(metrics["train/toy/loss"]) and "train/aux_encoder_grad_norm" in metrics
     assert not torch.equal(module.aux.w.detach(), w0)  # its own optimiser stepped it
+
+
+@dataclass
+class ToyBetaSchema(ToyAuxSchema):
+    n_views: int = MISSING
+    beta: BetaSchema = field(default_factory=BetaSchema)
+
+
+class ToyBetaLoss(ToyLoss):
+    """ToyLoss over two views with per-view weights beta_j that a schedule sets."""
+
+    n_views = 2
+
+    def __init__(self, feature_dim: int, weight: float) -> None:
+        super().__init__(feature_dim, weight)
+        self.register_buffer("beta", torch.zeros(self.n_views))
+
+    def set_beta(self, values: list[float]) -> None:
+        self.beta.copy_(torch.tensor(values))
+
+    def forward(self, batch: AuxBatch, encoder: nn.Module, target_encoder: nn.Module) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        per_view = torch.stack([(encoder(v) * self.w).square().mean() for v in batch.views])
+        loss = self.weight * (self.beta * per_view).sum()
+        return loss, {"train/toy/loss": loss.detach()}  # a logged copy; the loss keeps its graph
+
+
+def test_a_loss_with_per_view_weights_gets_the_beta_schedule_by_its_contract(toy_conf: Path) -> None:
+    registry.register("toy_beta", schema=ToyBetaSchema)(ToyBetaLoss)
+    schema.register()
+    (toy_conf / "agent" / "toy_beta.yaml").write_text(
+        TOY_YAML.replace("aux_toy_schema", "aux_toy_beta_schema").replace("name: toy", "name: toy_beta")
+        + "  n_views: 2\n  beta: {start: 0.01, end: 1.0, length: 1000, per_view: null, update_every: 10}\n"
+    )
+    try:
+        cfg = _compose(toy_conf, ["agent=toy_beta", "agent.hidden_dim=16", "env.image_size=32", "agent.crop_size=28"])
+        callback = build.beta_callback(cfg)
+        assert isinstance(callback, BetaSchedule) and callback.values(500) == pytest.approx([0.1, 0.1])
+        module = build.module(cfg, obs_shape=(9, 32, 32), action_dim=2)
+        module.counters.env_steps += 500
+        callback.on_train_start(None, module)
+        assert module.aux.beta.tolist() == pytest.approx([0.1, 0.1])
+        # the built-in agents: S2R is scheduled, a loss without set_beta or no loss is not
+        assert isinstance(build.beta_callback(_compose(toy_conf, ["agent=s2r"])), BetaSchedule)
+        for agent in ("toy", "curl", "rad"):
+            assert build.beta_callback(_compose(toy_conf, [f"agent={agent}"])) is None
+    finally:
+        ConfigStore.instance().repo.pop(f"{schema.aux_schema_name('toy_beta')}.yaml", None)

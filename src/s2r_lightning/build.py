@@ -20,8 +20,7 @@ from s2r_lightning.data.collector import Collector
 from s2r_lightning.data.replay import FrameReplayBuffer
 from s2r_lightning.hyper import SACHyper
 from s2r_lightning.losses import registry
-from s2r_lightning.losses.base import AuxLoss
-from s2r_lightning.losses.s2r import beta_views
+from s2r_lightning.losses.base import AuxLoss, beta_views
 from s2r_lightning.module import SACModule
 
 
@@ -156,7 +155,9 @@ def beta_schedules(cfg: DictConfig) -> list[ExponentialSchedule]:
 
 
 def beta_callback(cfg: DictConfig) -> BetaSchedule | None:
-    if cfg.agent.aux.name != "s2r":
+    """The beta schedule of an aux loss with per-view weights (one that defines set_beta)."""
+    name = str(cfg.agent.aux.name)
+    if name == registry.NONE or not hasattr(registry.entry(name).loss, "set_beta"):
         return None
     return BetaSchedule(beta_schedules(cfg), update_every=int(cfg.agent.aux.beta.update_every))
 

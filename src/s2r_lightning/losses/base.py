@@ -16,6 +16,9 @@ step by default, before it when `steps_before_actor` is set):
 - `extra_encoder_steps`: more Adam optimisers over the online encoder alone (default betas, the
   aux lr), each stepping once on the same aux gradient after the aux optimiser (CURL's original
   code takes two encoder steps per update).
+- `set_beta(values)` (optional): a loss that defines it has per-view weights beta_j, set by the
+  BetaSchedule callback from its `agent.aux.beta` block (BetaSchema: start / end / length in env
+  steps, optional per_view, update_every), which the loss's schema must then include.
 """
 
 from __future__ import annotations
@@ -24,8 +27,33 @@ from abc import ABCMeta, abstractmethod
 from dataclasses import dataclass
 
 import torch
-from omegaconf import DictConfig
+from omegaconf import MISSING, DictConfig
 from torch import nn
+
+
+@dataclass
+class BetaViewSchema:
+    start: float = MISSING
+    end: float = MISSING
+
+
+@dataclass
+class BetaSchema:
+    """The types of agent.aux.beta, for a loss with scheduled per-view weights (set_beta)."""
+
+    start: float = MISSING
+    end: float = MISSING
+    length: int = MISSING
+    per_view: list[BetaViewSchema] | None = MISSING
+    update_every: int = MISSING
+
+
+def beta_views(aux: DictConfig) -> list[tuple[float, float]]:
+    """(start, end) of each view's beta schedule: agent.aux.beta.per_view, else the shared
+    start / end for every one of the n_views."""
+    b = aux.beta
+    per_view = b.per_view or [{"start": b.start, "end": b.end}] * aux.n_views
+    return [(float(v["start"]), float(v["end"])) for v in per_view]
 
 
 @dataclass(frozen=True)

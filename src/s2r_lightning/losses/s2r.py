@@ -40,7 +40,7 @@ from torch import nn
 
 from s2r_lightning.checks import boolean, check, choice, get, int_at_least, is_int, pos_float
 from s2r_lightning.errors import ConfigError
-from s2r_lightning.losses.base import AuxBatch, AuxLoss
+from s2r_lightning.losses.base import AuxBatch, AuxLoss, BetaSchema, beta_views
 from s2r_lightning.losses.registry import register
 from s2r_lightning.nets.s2r import apply_per_view, fuse, fusion_net, predictor_net, view_head
 
@@ -59,21 +59,6 @@ DEFAULT_BETA_START = 1e-4
 
 
 @dataclass
-class BetaViewSchema:
-    start: float = MISSING
-    end: float = MISSING
-
-
-@dataclass
-class BetaSchema:
-    start: float = MISSING
-    end: float = MISSING
-    length: int = MISSING
-    per_view: list[BetaViewSchema] | None = MISSING
-    update_every: int = MISSING
-
-
-@dataclass
 class S2RAuxSchema:
     """The types of agent.aux's keys for S2R (values: conf/agent/s2r.yaml)."""
 
@@ -88,14 +73,6 @@ class S2RAuxSchema:
     lr: float = MISSING
     beta1: float = MISSING
     beta: BetaSchema = field(default_factory=BetaSchema)
-
-
-def beta_views(aux: DictConfig) -> list[tuple[float, float]]:
-    """(start, end) of each view's beta schedule: agent.aux.beta.per_view, else the shared
-    start / end for every one of the n_views."""
-    b = aux.beta
-    per_view = b.per_view or [{"start": b.start, "end": b.end}] * aux.n_views
-    return [(float(v["start"]), float(v["end"])) for v in per_view]
 
 
 def gaussian_kl_std_normal(mu: torch.Tensor, std: torch.Tensor) -> torch.Tensor:
