@@ -500,3 +500,33 @@ def test_cli_config_dir_with_a_user_agent_and_task(my_conf: Path, tmp_path: Path
     line = one_error(proc.stderr)
     assert line.startswith(f"error: agent.batch_sise is not a config key (in {my_conf}/agent/typo.yaml)")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["myconf"]  # --cfg job writes nothing
+
+
+@pytest.mark.parametrize("argv", [
+    ["-m", "seed=1,2", "run_dir=RUN"],
+    ["--multirun", "seed=range(1,3)", "run_dir=RUN"],
+    ["hydra.mode=MULTIRUN", "agent=rad,s2r", "+run_dir=RUN"],
+    ["-m", "hydra/sweeper=tune", "run_dir=RUN"],  # Optuna's trials
+])
+def test_one_literal_run_dir_for_a_sweep_of_several_jobs_is_refused(argv: list[str]) -> None:
+    with pytest.raises(ConfigError, match=r"^run_dir='RUN' is the same for every job of this -m sweep.*allowed: a run_dir with \$\{hydra:job\.num\}"):
+        preprocess_argv(argv)
+
+
+@pytest.mark.parametrize("argv", [
+    ["-m", "seed=1", "run_dir=RUN"],  # one job
+    ["seed=1,2", "run_dir=RUN"],  # not a sweep: Hydra refuses the list itself
+    ["-m", "seed=1,2", "run_dir=RUN/${hydra:job.num}"],
+    ["-m", "seed=1,2", "run_dir=RUN${s2r_sweep_suffix:}"],
+    ["-m", "seed=1,2"],  # the default path names each job
+])
+def test_a_sweep_whose_jobs_get_their_own_run_dirs_passes(argv: list[str]) -> None:
+    assert preprocess_argv(argv) == argv
+
+
+def test_a_sweep_into_one_run_dir_stops_before_any_job(tmp_path: Path) -> None:
+    run_dir = tmp_path / "run"
+    proc = cli("-m", "agent=rad", "seed=1,2", f"run_dir={run_dir}", cwd=tmp_path)
+    assert proc.returncode == 2
+    assert "is the same for every job of this -m sweep" in one_error(proc.stderr)
+    assert tree(tmp_path) == []

@@ -178,7 +178,41 @@ def preprocess_argv(argv: Sequence[str]) -> list[str]:
             continue
         raise ConfigError(f"{group}={value!r} is not a known {group}; allowed: {', '.join(options)}, "
                           f"or a file of your own, DIR/{group}/{value}.yaml, with --config-dir DIR")
+    check_sweep_run_dir(out)
     return out
+
+
+def check_sweep_run_dir(argv: Sequence[str]) -> None:
+    """ConfigError when a -m sweep of several jobs names one literal run_dir for all of them: each
+    job after the first would find the first's run there (and refuse it, or resume it as its own).
+    Checked before Hydra starts, so no job runs; a run_dir with an interpolation passes (the
+    user's ${hydra:job.num} or ${s2r_sweep_suffix:} tells the jobs apart)."""
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+    from hydra.errors import HydraException
+
+    flags = {a.partition("=")[0] for a in argv if a.startswith("-")}
+    overrides, takes_value = [], False
+    for arg in argv:
+        if takes_value or arg.startswith("-"):
+            takes_value = not takes_value and arg in VALUE_FLAGS
+            continue
+        overrides.append(arg)
+    try:
+        parsed = OverridesParser.create().parse_overrides(overrides)
+    except HydraException:  # Hydra reports a malformed override itself
+        return
+    if not ({"-m", "--multirun"} & flags or any(o.key_or_group == "hydra.mode" and o.value() == "MULTIRUN" for o in parsed)):
+        return
+    run_dir = [o for o in parsed if o.key_or_group == "run_dir" and not o.is_delete()]
+    # several jobs: a swept value, or a sweeper of its own (Optuna's trials)
+    jobs = any(o.is_sweep_override() or o.key_or_group.startswith(("hydra/sweeper", "hydra.sweeper")) for o in parsed)
+    if not run_dir or not jobs or run_dir[-1].is_sweep_override():
+        return
+    if "${" in str(run_dir[-1].input_line):
+        return
+    raise ConfigError(f"run_dir={str(run_dir[-1].value())!r} is the same for every job of this -m sweep (each job after the first would find the "
+                      "first one's run there); allowed: a run_dir with ${hydra:job.num} or ${s2r_sweep_suffix:} "
+                      "in it, or no run_dir= (the default path names each job)")
 
 
 #: seeds go to numpy's legacy RandomState (dm_control tasks): below 2**32, derived ones too
