@@ -164,11 +164,18 @@ def reached(run_dir: Path) -> int:
     return int(float(rows[-1]["env_step"])) if rows else 0
 
 
+def checkpoint_step(run_dir: Path) -> int:
+    """The env step of the run's newest numbered checkpoint (0 when none): where a resume starts."""
+    steps = [int(p.stem.removeprefix("step_")) for p in (run_dir / "checkpoints").glob("step_*.ckpt")
+             if p.stem.removeprefix("step_").isdigit()]
+    return max(steps, default=0)
+
+
 def progress(run_dir: Path) -> int:
-    """The newest env step the run logged (a resume continues from its last checkpoint, at or
-    below it)."""
+    """The newest env step the run logged or checkpointed (a stop's checkpoint may lie past the
+    last logged row; a resume continues from the newest checkpoint, at or below this)."""
     steps = ledger.max_env_step(run_dir / "metrics.csv")
-    return int(steps) if steps else reached(run_dir)
+    return max(int(steps) if steps else reached(run_dir), checkpoint_step(run_dir))
 
 
 def choose_run_dir(root: Path, job: Job) -> tuple[Path, str]:
@@ -260,10 +267,11 @@ class Campaign:
         env = dict(os.environ, S2R_JOBS_SHARING_CPUS=str(self.slots))
         if self.code is not None:  # the snapshot first: it shadows the installed working tree
             env["PYTHONPATH"] = os.pathsep.join([str(self.code), *filter(None, [os.environ.get("PYTHONPATH")])])
-        how = "resume" if (run_dir / "checkpoints").is_dir() else "start"
+        how = "resume" if checkpoint_step(run_dir) else "start"
         with (run_dir.parent / f"{run_dir.name}.commits").open("a") as f:  # one line per segment
             f.write(self.head + "\n")
-        print(f"[{how}] {job.name} ({precision}) at env step {progress(run_dir)} -> {run_dir}", flush=True)
+        at = f"from its checkpoint at env step {checkpoint_step(run_dir)}" if how == "resume" else "from env step 0"
+        print(f"[{how}] {job.name} ({precision}) {at} -> {run_dir}", flush=True)
         job.proc = start(cmd, run_dir, cwd=REPO, env=env, append=True, start_new_session=True,
                          preexec_fn=_die_with_parent)
         job.state, job.started = "running", time.time()

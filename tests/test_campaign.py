@@ -86,10 +86,12 @@ def test_kill_9_resumes_and_the_ledger_gets_every_job(tmp_path: Path) -> None:
     else:
         pytest.fail("the job outlived the campaign killed with -9")
     assert not (results / "cartpole_swingup").exists() or not any(results.rglob("run.json"))
+    newest = max(int(p.stem.removeprefix("step_")) for p in (first / "checkpoints").glob("step_*.ckpt"))
 
     out = subprocess.run(campaign(*args), cwd=REPO, capture_output=True, text=True, timeout=600)
     assert out.returncode == 0, out.stdout + out.stderr
-    assert "[resume] cartpole_swingup/rad/default/seed_1" in out.stdout
+    assert (f"[resume] cartpole_swingup/rad/default/seed_1 (32-true) from its checkpoint at env step {newest} "
+            in out.stdout)
     assert "[start] cartpole_swingup/rad+wide/default/seed_2" in out.stdout
     status = json.loads(out.stdout.strip().splitlines()[-1])
     assert [j["state"] for j in status["jobs"]] == ["done", "done"]

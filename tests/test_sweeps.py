@@ -3,6 +3,7 @@ the submitit local launcher, and `make sweep`'s seed ranges."""
 
 from __future__ import annotations
 
+import os
 import re
 import subprocess
 import sys
@@ -15,9 +16,9 @@ TINY_SWEEP = ["preset=smoke", "agent=rad", "task=cartpole_swingup", "steps=96", 
               "agent.init_steps=4", "eval.every=96", "eval.episodes=1", "eval.video=false", "logger=quiet"]
 
 
-def sweep(cwd: Path, *args: str) -> subprocess.CompletedProcess:
+def sweep(cwd: Path, *args: str, env: dict[str, str] | None = None) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "s2r_lightning.train", "-m", *TINY_SWEEP, *args], cwd=cwd,
-                          capture_output=True, text=True, timeout=600)
+                          capture_output=True, text=True, timeout=600, env=env)
 
 
 def run_dirs(root: Path) -> list[Path]:
@@ -40,10 +41,15 @@ LOCAL_THREADS = "trainer.threads=${hydra:launcher.cpus_per_task}"
 
 def test_the_submitit_local_launcher_runs_a_seed_sweep(tmp_path: Path) -> None:
     pytest.importorskip("hydra_plugins.hydra_submitit_launcher")
-    proc = sweep(tmp_path, "hydra/launcher=local", "seed=1,2", "resume=auto", LOCAL_THREADS)
+    # two GPUs for the sweep (a CPU build of torch ignores them): each job keeps one of its own
+    proc = sweep(tmp_path, "hydra/launcher=local", "seed=1,2", "resume=auto", LOCAL_THREADS,
+                 env={**os.environ, "S2R_LOCAL_GPUS": "2"})
     assert proc.returncode == 0, proc.stderr[-2000:]
     dirs = run_dirs(tmp_path / "runs")
     assert [d.parent.name for d in dirs] == ["seed_1", "seed_2"]
+    job_logs = "".join(p.read_text() for p in (tmp_path / "runs" / "_sweeps").rglob(".submitit/*/*_log.out"))
+    for job in (0, 1):
+        assert f"[sweep] job {job} trains on GPU {job} of 0,1 (CUDA_VISIBLE_DEVICES; trainer.devices=1)" in job_logs
     assert not [d for d in dirs if "threads" in d.name]  # how fast a job runs is no part of its path
     assert all((d / "checkpoints" / "last.ckpt").is_file() for d in dirs)
     # ${hydra:...} resolved inside each job, to the launcher's cpus_per_task (1), not trainer's `auto`
@@ -101,3 +107,33 @@ def test_make_sweep_turns_a_seed_range_into_hydra_syntax(tmp_path: Path) -> None
     line = " ".join(out.stdout.replace("\\\n", " ").split())
     for part in ("-m", "task=cup_catch,walker_walk", "agent=s2r,rad", "seed=range(1,6)", "hydra/launcher=slurm", "resume=auto"):
         assert part in line
+
+
+@pytest.mark.parametrize(("visible", "devices", "job", "expected"), [
+    (["0", "1", "2", "3"], 1, 2, ["2"]),
+    (["0", "1", "2", "3"], 1, 5, ["1"]),  # more jobs than GPUs: round robin
+    (["0", "1", "2", "3"], 2, 1, ["2", "3"]),
+    (["0", "1", "2"], 2, 1, ["0", "1"]),  # one whole group of two fits
+    (["4", "6"], 1, 1, ["6"]),  # the ids submitit gave, not 0..N-1
+    (["0", "1"], 2, 1, ["0", "1"]),  # nothing narrower fits
+    ([], 1, 0, []),  # no GPU
+])
+def test_a_local_sweep_job_keeps_its_own_gpu_group(visible: list[str], devices: int, job: int, expected: list[str]) -> None:
+    from s2r_lightning.sweep_gpus import job_gpus
+
+    assert job_gpus(visible, devices, job) == expected
+
+
+def test_pinning_narrows_cuda_visible_devices_only_for_a_count_of_devices() -> None:
+    from s2r_lightning.sweep_gpus import pin_local_sweep_job
+
+    cfg = OmegaConf.create({"trainer": {"devices": 1}})
+    environ = {"CUDA_VISIBLE_DEVICES": "0,1,2"}
+    assert pin_local_sweep_job(cfg, environ, job_num=4) == (
+        "[sweep] job 4 trains on GPU 1 of 0,1,2 (CUDA_VISIBLE_DEVICES; trainer.devices=1)")
+    assert environ == {"CUDA_VISIBLE_DEVICES": "1"}
+    for devices in ("auto", [0, 1], -1):
+        environ = {"CUDA_VISIBLE_DEVICES": "0,1"}
+        assert pin_local_sweep_job(OmegaConf.create({"trainer": {"devices": devices}}), environ, job_num=1) is None
+        assert environ == {"CUDA_VISIBLE_DEVICES": "0,1"}
+    assert pin_local_sweep_job(cfg, {"CUDA_VISIBLE_DEVICES": "0,1"}) is None  # not a job of a local sweep

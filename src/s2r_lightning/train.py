@@ -19,7 +19,7 @@ import numpy as np
 from lightning.pytorch.callbacks import ModelCheckpoint
 from omegaconf import DictConfig, OmegaConf
 
-from s2r_lightning import build, precision, rundir, threads
+from s2r_lightning import build, precision, rundir, sweep_gpus, threads
 from s2r_lightning.callbacks import (
     EnvStepCheckpoint,
     EnvStepProgress,
@@ -319,6 +319,9 @@ def _hydra_entry() -> None:
     def _main(cfg: DictConfig) -> float | None:
         """Hydra's task function; its value (the final evaluation's mean return) is what a sweeper
         such as Optuna optimises."""
+        notice = sweep_gpus.pin_local_sweep_job(cfg)  # before anything starts CUDA
+        if notice:
+            print(notice, flush=True)
         try:
             return train(cfg)["final_return"]
         except (ConfigError, GLBackendError) as err:  # inside Hydra's job: report as one line, exit 2
