@@ -12,6 +12,9 @@ One entry is a folder `<root>/<task>/<agent>[+<variant>]/<setting>/<precision>/s
   run outside this repository; its command is recorded, its code never enters the repository).
 - `eval.csv`: one row per evaluation, every episode's return when known (the run's own eval.csv).
 - `train.csv`: `env_step,return` of every training episode (runs only).
+- `diagnostics.csv`: the mean of every logged `train/*` metric (losses and their terms, alpha,
+  entropy, gradient norms, S2R's NLLs beside their baselines) over each evaluation interval
+  (runs only; s2r_lightning.diagnostics).
 
 `read(root)` returns every entry as a `report.RunRecord`, so `make report RUNS=<root>` builds
 its tables and curves from the ledger exactly as from run directories.
@@ -29,9 +32,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from s2r_lightning import diagnostics
 from s2r_lightning.budget import final_step
 
 RUN_JSON = "run.json"
+DIAGNOSTICS_CSV = "diagnostics.csv"
 SOURCES = ("run", "transcribed", "reference_implementation")
 
 
@@ -175,6 +180,8 @@ def record(run_dir: Path, root: Path, key: Key, *, command: list[str], overrides
         w = csv.writer(f)
         w.writerow(["env_step", "return"])
         w.writerows([int(s), f"{r:.6g}"] for s, r in train)
+    edges = [float(r["env_step"]) for r in evals]
+    diagnostics.write(tmp / DIAGNOSTICS_CSV, diagnostics.window_means(run_dir / "metrics.csv", edges))
     (tmp / RUN_JSON).write_text(json.dumps(meta, indent=1, sort_keys=True) + "\n")
     if dest.exists():
         shutil.rmtree(dest)

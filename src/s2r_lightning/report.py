@@ -275,6 +275,47 @@ def runs_lines(runs: list[RunRecord]) -> list[str]:
     return lines
 
 
+#: S2R's joint predictor on the next latent: its NLL, the NLL of a Gaussian at the batch mean and
+#: variance of the targets (what ignoring z and a scores), explained variance, target variance
+NEXT_LATENT = {"nll": "train/s2r/joint_nll_latent", "marginal": "train/s2r/joint_nll_latent_marginal",
+               "r2": "train/s2r/joint_nll_latent_r2", "target_var": "train/s2r/target_var"}
+
+
+def run_diagnostics(r: RunRecord) -> list[dict[str, float]]:
+    """The run's diagnostics per evaluation interval: a ledger entry's diagnostics.csv, or computed
+    from a run directory's metrics.csv ([] for transcribed entries, which have neither)."""
+    from s2r_lightning import diagnostics, ledger
+
+    if r.meta:
+        return diagnostics.read(r.path / ledger.DIAGNOSTICS_CSV)
+    edges = sorted({float(row["env_step"]) for row in ledger.eval_rows(r.path / "eval.csv")} | set(r.evals))
+    return diagnostics.window_means(r.path / "metrics.csv", edges)
+
+
+def next_latent_lines(runs: list[RunRecord]) -> list[str]:
+    """Per run with S2R's next-latent diagnostics: the first and last evaluation interval's latent
+    NLL, its marginal baseline and the gap (baseline minus NLL, nats per sample: above 0 the
+    predictor beats predicting the batch mean), with R^2 and the target variance. [] when none."""
+    rows = []
+    for r in runs:
+        wins = [w for w in run_diagnostics(r) if NEXT_LATENT["nll"] in w and NEXT_LATENT["marginal"] in w]
+        if not wins:
+            continue
+        cells = []
+        for w in (wins[0], wins[-1]):
+            gap = w[NEXT_LATENT["marginal"]] - w[NEXT_LATENT["nll"]]
+            r2 = f"{w[NEXT_LATENT['r2']]:.2f}" if NEXT_LATENT["r2"] in w else "-"
+            var = f"{w[NEXT_LATENT['target_var']]:.3f}" if NEXT_LATENT["target_var"] in w else "-"
+            cells.append(f"{int(w['env_step']) // 1000}k | {w[NEXT_LATENT['nll']]:.2f} | {w[NEXT_LATENT['marginal']]:.2f} | "
+                         f"{gap:+.2f} | {r2} | {var}")
+        rows.append(f"| {r.task} / {r.agent} / {r.setting} | {r.seed} | {cells[0]} | {cells[1]} |")
+    if not rows:
+        return []
+    head = "interval | NLL | marginal | gap | R² | target var"
+    return ["| run | seed | " + head + " (first) | " + head + " (last) |",
+            "|---|---|" + "---|" * 12, *rows]
+
+
 def write_block(path: Path, name: str, lines: list[str]) -> None:
     """Replace what stands between `<!-- name:begin -->` and `<!-- name:end -->` in `path`."""
     begin, end = f"<!-- {name}:begin -->", f"<!-- {name}:end -->"
@@ -417,6 +458,11 @@ def docs_lines(root: Path, runs: list[RunRecord], summary: dict[str, Any], colum
     for c in columns:
         lines += [f"**At {c // 1000}k env steps**", "", *table_lines(summary, [c], short=False), ""]
     lines += [f"![{p.stem}]({os.path.relpath(p, docs.parent)})" for p in pngs if p.stem != "curves_grid"]
+    latent = next_latent_lines(runs)
+    if latent:
+        lines += ["", "**S2R's next-latent prediction** (joint predictor, mean over each evaluation interval "
+                  "ending at the env step named: NLL of the next latent, the marginal baseline's NLL, "
+                  "their gap in nats per sample, above 0 = better than predicting the batch mean)", "", *latent]
     lines += ["", "**Runs** (machine, date and cost of each; the command of each is in its run.json)", "", *runs_lines(runs)]
     return lines
 
@@ -447,6 +493,12 @@ def report(root: Path, out: Path, columns: list[int], reps: int = 2000, docs: Pa
         lines += ["", *(f"![profile]({p.name})" for p in sorted(out.glob("profiles_*.png"))), ""]
     elif "skipped" in agg:
         lines += [f"Aggregate scores: skipped ({agg['skipped']}).", ""]
+    latent = next_latent_lines(runs)
+    if latent:
+        lines += ["## S2R's next-latent prediction", "",
+                  "Joint predictor, mean over each evaluation interval: the next latent's NLL, the NLL of a "
+                  "Gaussian at the batch mean and variance of the targets, and their gap (nats per sample; "
+                  "above 0 = the prediction beats the batch mean).", "", *latent, ""]
     lines += ["## Curves", "", *(f"![{p.stem}]({p.name})" for p in pngs), ""]
     (out / "report.md").write_text("\n".join(lines))
     if docs is not None:
