@@ -19,13 +19,15 @@ jobs:
   - {task: cartpole_swingup, agent: rad, seed: 3}
   - {task: cartpole_swingup, agent: s2r, seed: 2}
   - {task: cartpole_swingup, agent: rad, seed: 2}
+  # 2. the next-latent target (s'_j cropped like s_j), paired with the default by seed: its seed 1
+  # early, since the convention it decides is what seeds 4-5 are run in
+  - {task: cartpole_swingup, agent: s2r, variant: shared_crop, seed: 1}
   - {task: cartpole_swingup, agent: s2r, seed: 3}
+  - {task: cartpole_swingup, agent: s2r, variant: shared_crop, seed: [2, 3]}
   - {task: cartpole_swingup, agent: s2r, seed: 4}
   - {task: cartpole_swingup, agent: rad, seed: 4}
   - {task: cartpole_swingup, agent: s2r, seed: 5}
   - {task: cartpole_swingup, agent: rad, seed: 5}
-  # 2. the next-latent target: s'_j cropped like s_j, paired with the default by seed
-  - {task: cartpole_swingup, agent: s2r, variant: shared_crop, seed: [1, 2, 3]}
   # 3. the main command's task
   - {task: cup_catch, agent: s2r, seed: 1}
   - {task: cup_catch, agent: rad, seed: 1}
