@@ -5,10 +5,14 @@ of the first episode as an mp4 in the run directory and an animated GIF in Tenso
 
 Each result also reaches Lightning as a callback metric on every rank (`eval/episode_return`,
 `eval/episode_return_std`, `eval/env_step`), so `ModelCheckpoint(monitor="eval/episode_return",
-mode="max")` works as usual. Lightning's `EarlyStopping` checks at epoch or validation ends, which
-an env-interaction stream (one epoch, no validation loop) never reaches before its budget is spent:
-every evaluation here counts as a validation end for it. `target_return` stops the run at the first
-evaluation whose mean return reaches it (the end-of-run checkpoint is written as usual).
+mode="max")` works as usual. Lightning's `EarlyStopping` and `ModelCheckpoint` act at epoch or
+validation ends, which an env-interaction stream (one epoch, no validation loop) reaches only when
+its budget is spent: every evaluation here counts as a validation end for them. So a
+`ModelCheckpoint` without a step or time trigger of its own keeps its top-k by evaluation (it is
+told not to save at the epoch's end instead); one with `every_n_train_steps` or
+`train_time_interval` keeps Lightning's schedule (in optimiser steps: several per update).
+`target_return` stops the run at the first evaluation whose mean return reaches it (the end-of-run
+checkpoint is written as usual).
 """
 
 from __future__ import annotations
@@ -21,7 +25,7 @@ from typing import Any
 import lightning as L
 import numpy as np
 import torch
-from lightning.pytorch.callbacks import EarlyStopping
+from lightning.pytorch.callbacks import EarlyStopping, ModelCheckpoint
 
 from s2r_lightning.counters import crossed
 
@@ -159,7 +163,18 @@ class Evaluation(L.Callback):
         t = pl_module.counters.total_env_steps
         return crossed(t, self._last_eval_step, self.every)
 
+    @staticmethod
+    def _saves_at_evaluations(callback: Any) -> bool:
+        """A ModelCheckpoint with no step or time trigger (its saves would come only at the end)."""
+        return (isinstance(callback, ModelCheckpoint) and not callback._every_n_train_steps
+                and callback._train_time_interval is None)
+
     def on_train_start(self, trainer: L.Trainer, pl_module: Any) -> None:
+        for callback in trainer.callbacks:
+            if self._saves_at_evaluations(callback) and callback._save_on_train_epoch_end is None:
+                # its saves come at the evaluations (the validation ends of this stream), not
+                # once at the epoch's end with the score of an evaluation already saved
+                callback._save_on_train_epoch_end = False
         # RAD evaluates at step 0 too: every curve starts at the untrained policy.
         if pl_module.stop_requested:  # a signal arrived during setup: stop without evaluating
             return
@@ -189,6 +204,10 @@ class Evaluation(L.Callback):
         metrics["eval/episode_return"] = torch.tensor(result["mean"])
         metrics["eval/episode_return_std"] = torch.tensor(result["std"])
         metrics["eval/env_step"] = torch.tensor(float(env_step))
+        for callback in trainer.callbacks:
+            # every rank: saving a checkpoint is collective under DDP
+            if self._saves_at_evaluations(callback) and callback._save_on_train_epoch_end is False:
+                callback.on_validation_end(trainer, pl_module)
         if not stopping:
             return
         for callback in trainer.callbacks:

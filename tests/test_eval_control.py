@@ -134,3 +134,19 @@ def test_tune_sweep_optimises_the_final_return(tmp_path: Path) -> None:
     result = OmegaConf.load(sweep / "optimization_results.yaml")
     assert float(result.best_value) == pytest.approx(max(finals), rel=1e-5)
     assert set(result.best_params) == {"agent.critic_lr", "agent.aux.beta.end"}
+
+
+def test_a_model_checkpoint_without_a_step_trigger_keeps_its_top_k_by_evaluation(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The README's form: no every_n_train_steps. Each evaluation is a validation end for it."""
+    run_dir = tmp_path / "run"
+    scores = {0: 0.0, 40: 50.0, 80: 30.0, 120: 70.0, 160: 10.0}
+    scripted_returns(monkeypatch, lambda step: scores[step])
+    top = ModelCheckpoint(dirpath=tmp_path / "mc", monitor="eval/episode_return", mode="max", save_top_k=2,
+                          filename="{eval/env_step:.0f}", auto_insert_metric_name=False)
+    train(compose_cfg([*TINY, *STATE, f"run_dir={run_dir}"]), callbacks=[top])
+    assert sorted(float(v) for v in top.best_k_models.values()) == [50.0, 70.0]
+    assert float(top.best_model_score) == 70.0
+    saved = sorted(p.name for p in (tmp_path / "mc").iterdir())
+    assert saved == ["120.ckpt", "40.ckpt"]  # the two best evaluations' agents, nothing at the end
+    assert ckpt_state(tmp_path / "mc" / "120.ckpt")["env_step"] == 120

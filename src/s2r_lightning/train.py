@@ -298,6 +298,9 @@ def _train(cfg: DictConfig, early: EarlySignals, extra_callbacks: list[L.Callbac
         # training_step(dataloader_iter) is deliberate: nothing is prefetched (see module.py).
         warnings.filterwarnings("ignore", message=".*dataloader_iter.*")
         warnings.filterwarnings("ignore", message=".*LeafSpec.*")
+        # A ModelCheckpoint on a step schedule saves the state after the update: the state an RL
+        # run resumes from; the pre-step copy Lightning's warning suggests would be a stale one.
+        warnings.filterwarnings("ignore", message="Using ModelCheckpoint with manual optimization")
         trainer.fit(module, datamodule=datamodule, ckpt_path=str(ckpt_path) if ckpt_path else None,
                     weights_only=False)
     final = evaluation.history[-1]["mean"] if evaluation.history else None
