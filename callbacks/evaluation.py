@@ -13,6 +13,11 @@ told not to save at the epoch's end instead); one with `every_n_train_steps` or
 `train_time_interval` keeps Lightning's schedule (in optimiser steps: several per update).
 `target_return` stops the run at the first evaluation whose mean return reaches it (the end-of-run
 checkpoint is written as usual).
+
+A stop signal during an evaluation (`interrupted()` turns true) ends it between two env steps:
+nothing of it is logged or published, its env's state goes back to where the evaluation began,
+and the run stops with its checkpoint at that env step. The resumed run plays the evaluation
+first, at the env step it was due, exactly as the uninterrupted run would have.
 """
 
 from __future__ import annotations
@@ -70,10 +75,12 @@ class Evaluation(L.Callback):
         video_fps: int = 30,
         csv_path: str | Path | None = None,
         target_return: float | None = None,
+        interrupted: Callable[[], bool] | None = None,
     ) -> None:
         if every < 1 or episodes < 1:
             raise ValueError(f"eval.every ({every}) and eval.episodes ({episodes}) must be >= 1")
         self.target_return = target_return
+        self.interrupted = interrupted
         self._make_env = make_env
         self.every = every
         self.episodes = episodes
@@ -84,10 +91,15 @@ class Evaluation(L.Callback):
         self._last_eval_step = -1
         self.history: list[dict[str, float]] = []
 
-    def evaluate(self, pl_module: Any) -> dict[str, float]:
-        """Play `episodes` deterministic episodes; return {'mean', 'std'} of their returns."""
+    def _stop_signalled(self) -> bool:
+        return self.interrupted is not None and self.interrupted()
+
+    def evaluate(self, pl_module: Any) -> dict[str, float] | None:
+        """Play `episodes` deterministic episodes; return {'mean', 'std'} of their returns, or
+        None when a stop signal ended them (the env's state restored, nothing logged)."""
         if self._env is None:
             self._env = self._make_env()
+        began = self._env.state_dict() if self.interrupted is not None else None
         returns: list[float] = []
         frames: list[np.ndarray] = []
         record = self.video_dir is not None and len(self._env.observation_shape) == 3
@@ -97,6 +109,9 @@ class Evaluation(L.Callback):
             if ep == 0 and record:
                 frames.append(_frame_hwc(step.obs))
             while not step.last:
+                if self._stop_signalled():
+                    self._env.load_state_dict(began)  # the resumed run replays it from here
+                    return None
                 step = self._env.step(pl_module.act_numpy(step.obs, deterministic=True))
                 total += step.reward
                 if ep == 0 and record:
@@ -181,6 +196,8 @@ class Evaluation(L.Callback):
         # every rank takes the same branch: the counters are in sync across ranks
         if pl_module.counters.total_env_steps == 0 and self._last_eval_step < 0:
             self._evaluate_and_publish(trainer, pl_module, stopping=True)
+        elif self._due(pl_module):  # resumed from a stop that interrupted this step's evaluation
+            self._evaluate_and_publish(trainer, pl_module, stopping=True)
 
     def on_train_batch_end(self, trainer: L.Trainer, pl_module: Any, outputs: Any, batch: Any, batch_idx: int) -> None:
         if self._due(pl_module):
@@ -196,10 +213,18 @@ class Evaluation(L.Callback):
         """Rank 0 plays the episodes; every rank gets the result as callback metrics and the same
         stop decision (one broadcast per evaluation, off the hot path)."""
         env_step = pl_module.counters.total_env_steps
-        result = self.evaluate(pl_module) if trainer.is_global_zero else {"mean": 0.0, "std": 0.0}
+        result: dict[str, Any] | None = self.evaluate(pl_module) if trainer.is_global_zero else {"mean": 0.0, "std": 0.0}
+        if result is None:
+            result = {"interrupted": True}
         if trainer.world_size > 1:
             result = trainer.strategy.broadcast(result, src=0)
-            self._last_eval_step = env_step
+            if not result.get("interrupted"):
+                self._last_eval_step = env_step
+        if result.get("interrupted"):
+            if trainer.is_global_zero:
+                print(f"eval: the evaluation at env step {env_step} was interrupted by a stop signal; "
+                      "the resumed run plays it first", flush=True)
+            return
         metrics = trainer.callback_metrics
         metrics["eval/episode_return"] = torch.tensor(result["mean"])
         metrics["eval/episode_return_std"] = torch.tensor(result["std"])

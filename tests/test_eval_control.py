@@ -150,3 +150,34 @@ def test_a_model_checkpoint_without_a_step_trigger_keeps_its_top_k_by_evaluation
     saved = sorted(p.name for p in (tmp_path / "mc").iterdir())
     assert saved == ["120.ckpt", "40.ckpt"]  # the two best evaluations' agents, nothing at the end
     assert ckpt_state(tmp_path / "mc" / "120.ckpt")["env_step"] == 120
+
+
+def test_a_stop_signal_ends_an_evaluation_and_the_resumed_run_plays_it_first(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Ctrl+C in the middle of the evaluation at env step 40 (not a periodic checkpoint step): the
+    run stops at once with a checkpoint at 40 and no row for it; the resume evaluates at 40 first,
+    and its evaluations equal an uninterrupted run's."""
+    import signal
+
+    from s2r_lightning.module import SACModule
+
+    args = [*TINY, *STATE, "trainer.deterministic=true"]
+    straight, cut = tmp_path / "straight", tmp_path / "cut"
+    train(compose_cfg([*args, f"run_dir={straight}"]))
+    real, calls = SACModule.act_numpy, []
+
+    def act(self: SACModule, obs: Any, deterministic: bool = False) -> Any:
+        if deterministic and self.counters.total_env_steps == 40:
+            calls.append(1)
+            if len(calls) == 5:  # the 5th env step of the evaluation's first episode
+                os.kill(os.getpid(), signal.SIGINT)
+        return real(self, obs, deterministic=deterministic)
+
+    monkeypatch.setattr(SACModule, "act_numpy", act)
+    out = train(compose_cfg([*args, f"run_dir={cut}"]))
+    assert len(calls) == 5  # no env step of the evaluation after the signal
+    assert out["counters"]["env_steps"] == 40 and [s for s, _ in eval_rows(cut)] == [0]
+    assert ckpt_state(cut / "checkpoints" / "last.ckpt")["env_step"] == 40
+    monkeypatch.setattr(SACModule, "act_numpy", real)
+    train(compose_cfg([*args, f"run_dir={cut}", "resume=last"]))
+    assert eval_rows(cut) == eval_rows(straight)

@@ -245,12 +245,16 @@ def _train(cfg: DictConfig, early: EarlySignals, extra_callbacks: list[L.Callbac
     run_dir = Path(cfg.run_dir)
     checkpoint = EnvStepCheckpoint(run_dir / "checkpoints", every=int(cfg.checkpoint.every),
                                    keep_last=int(cfg.checkpoint.keep_last), save_best=bool(cfg.checkpoint.save_best))
+    graceful = GracefulStop(checkpoint, early)
     evaluation = Evaluation(
         lambda: build.make_env(cfg, seed=int(cfg.seed) + int(cfg.eval.seed_offset), split="eval"),
         every=int(cfg.eval.every), episodes=int(cfg.eval.episodes),
         video_dir=run_dir / "videos" if cfg.eval.video else None,
         csv_path=run_dir / "eval.csv" if cfg.logger.csv else None,
         target_return=None if cfg.eval.target_return is None else float(cfg.eval.target_return),
+        # a stop signal (before training: EarlySignals' record; after: GracefulStop's) ends an
+        # evaluation in progress, so a cluster's grace period is not spent on its episodes
+        interrupted=lambda: graceful.received is not None or early.received is not None,
     )
     callbacks: list[L.Callback] = []
     if cfg.logger.progress:
@@ -259,7 +263,7 @@ def _train(cfg: DictConfig, early: EarlySignals, extra_callbacks: list[L.Callbac
     beta = build.beta_callback(cfg)
     if beta is not None:
         callbacks.append(beta)
-    callbacks += [evaluation, checkpoint, GracefulStop(checkpoint, early), *extra_callbacks]
+    callbacks += [evaluation, checkpoint, graceful, *extra_callbacks]
     trainer = _trainer(cfg, callbacks, resume_step)
 
     if _process_rank() == 0:  # the replay must fit this machine's memory / disk: refused before any write
