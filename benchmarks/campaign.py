@@ -1,7 +1,7 @@
 """The benchmark campaign: train the jobs of a plan file in priority order, into the results ledger.
 
     python benchmarks/campaign.py [run] [--plan benchmarks/campaign_plan.yaml] [--root DIR]
-        [--results benchmarks/results] [--jobs N] [--commit] [--quick]
+        [--results benchmarks/results] [--jobs N] [--commit] [--stop-after MINUTES] [--quick]
     python benchmarks/campaign.py status | pause | continue   [--root DIR]
     make campaign [ARGS=...]
 
@@ -11,7 +11,9 @@ A finished run is written into the ledger (s2r_lightning.ledger) and, with `--co
 on its own (only its ledger folder). SIGTERM / Ctrl+C stop cleanly: each running job is sent
 SIGTERM, checkpoints and exits, and the campaign exits after them. The jobs also get SIGTERM if
 the campaign itself dies (kill -9), so a restart finds their run directories free. Killed any
-number of times, a job loses at most the env steps since its last checkpoint.
+number of times, a job loses at most the env steps since its last checkpoint. `--stop-after M`
+does the same by itself M minutes after the start (for a machine lent for a known time: leave
+a few minutes for the checkpoint).
 
 Jobs at a time: `--jobs` (default: the plan's `jobs_at_a_time`). Each job runs with
 `trainer.threads=auto` and S2R_JOBS_SHARING_CPUS=<jobs>, i.e. cores // jobs torch threads.
@@ -236,11 +238,13 @@ def command(job: Job, run_dir: Path, precision: str) -> list[str]:
 
 
 class Campaign:
-    def __init__(self, jobs: list[Job], root: Path, results: Path, jobs_at_a_time: int, commit: bool) -> None:
+    def __init__(self, jobs: list[Job], root: Path, results: Path, jobs_at_a_time: int, commit: bool,
+                 stop_after_s: float | None = None) -> None:
         self.jobs, self.root, self.results = jobs, root, results
         self.slots = max(1, jobs_at_a_time)
         self.commit = commit
         self.stopping = False
+        self.deadline = None if stop_after_s is None else time.monotonic() + stop_after_s
         self.code: Path | None = None
         self.head = ""
 
@@ -250,9 +254,10 @@ class Campaign:
         tmp.write_text(json.dumps({"pid": os.getpid(), "jobs": running}))
         tmp.replace(self.root / STATE)
 
-    def _stop(self, signum: int, frame: Any) -> None:
+    def _stop(self, signum: int | None, frame: Any) -> None:
         if not self.stopping:
-            print(f"[campaign] signal {signum}: stopping the running jobs at their next update (checkpoint)", flush=True)
+            why = "--stop-after reached" if signum is None else f"signal {signum}"
+            print(f"[campaign] {why}: stopping the running jobs at their next update (checkpoint)", flush=True)
         self.stopping = True
         for j in self.jobs:
             if j.proc is not None and j.proc.poll() is None:
@@ -332,6 +337,8 @@ class Campaign:
         print(f"[campaign] {len(self.jobs) - len(todo)} of {len(self.jobs)} jobs in the ledger; "
               f"{self.slots} at a time; root {self.root}", flush=True)
         while True:
+            if self.deadline is not None and time.monotonic() >= self.deadline:
+                self._stop(None, None)
             running = [j for j in self.jobs if j.state == "running"]
             for j in running:
                 if j.proc is not None and j.proc.poll() is not None:
@@ -391,12 +398,16 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--results", type=Path, default=None, help="the ledger (default: benchmarks/results)")
     p.add_argument("--jobs", type=int, default=None, help="jobs at a time (default: the plan's jobs_at_a_time)")
     p.add_argument("--commit", action="store_true", help="git-commit each finished run's ledger folder")
+    p.add_argument("--stop-after", type=float, default=None, metavar="MINUTES",
+                   help="stop cleanly (each job checkpoints) this many minutes after the start")
     p.add_argument("--quick", action="store_true", help="pipeline check: two tiny jobs into runs/campaign_quick")
     p.add_argument("--working-tree", action="store_true", help="run the working tree's code, not a snapshot of HEAD")
     a = p.parse_args(argv)
     try:
         if a.jobs is not None and a.jobs < 1:
             raise PlanError(f"--jobs={a.jobs} is invalid; allowed: an integer >= 1")
+        if a.stop_after is not None and not a.stop_after > 0:
+            raise PlanError(f"--stop-after={a.stop_after:g} is invalid; allowed: minutes > 0")
         jobs, slots = load_plan(a.plan)
         root = a.root.expanduser() if a.root else DEFAULT_ROOT
         results = a.results or DEFAULT_RESULTS
@@ -414,7 +425,8 @@ def main(argv: list[str] | None = None) -> int:
             print(json.dumps(out))
             return 0
         if a.action == "run":
-            Campaign(jobs, root, results, a.jobs or slots, a.commit).run(working_tree=a.working_tree)
+            stop_after_s = None if a.stop_after is None else a.stop_after * 60
+            Campaign(jobs, root, results, a.jobs or slots, a.commit, stop_after_s).run(working_tree=a.working_tree)
     except PlanError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2

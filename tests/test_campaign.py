@@ -125,3 +125,18 @@ def test_kill_9_resumes_and_the_ledger_gets_every_job(tmp_path: Path) -> None:
     summary = summarise(scan(results), [240], reps=50)
     assert summary["cartpole_swingup/rad/default"]["columns"]["240"]["n"] == 1
     assert summary["cartpole_swingup/rad+wide/default"]["columns"]["240"]["vs_rad"] is None  # no common seed
+
+
+def test_stop_after_stops_the_campaign_cleanly_by_itself(tmp_path: Path) -> None:
+    jobs = [{"task": "cartpole_swingup", "agent": "rad", "seed": 1, "set": TINY_SET}]
+    plan = write_plan(tmp_path / "plan.yaml", jobs, steps=100000)  # far more than 20 s allow
+    root, results = tmp_path / "runs", tmp_path / "results"
+    out = subprocess.run(campaign("run", "--plan", str(plan), "--root", str(root), "--results", str(results),
+                                  "--stop-after", "0.33"), cwd=REPO, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stdout + out.stderr
+    assert "[campaign] --stop-after reached: stopping the running jobs" in out.stdout
+    assert json.loads(out.stdout.strip().splitlines()[-1])["jobs"][0]["state"] != "done"
+    assert not any(results.rglob("run.json"))
+    bad = subprocess.run(campaign("run", "--plan", str(plan), "--root", str(root), "--stop-after", "0"),
+                         cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 2 and bad.stderr.strip() == "error: --stop-after=0 is invalid; allowed: minutes > 0"
