@@ -97,7 +97,6 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     if not rundir.loadable(a.ckpt):
         print(f"error: not a checkpoint: {a.ckpt}; allowed: a checkpoint written by s2r-lightning", file=sys.stderr)
         raise SystemExit(2)
-    torch.manual_seed(a.seed)
     module = build.load_module(a.ckpt)
     module.eval()
     if not module.pixels:
