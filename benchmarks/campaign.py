@@ -31,7 +31,10 @@ resumed in it. A ledger entry of any precision satisfies a job (the precision is
 shown by the report), unless the job names one.
 
 `pause` / `continue` send SIGSTOP / SIGCONT to the campaign and its jobs (for timing
-measurements and test runs beside it); `status` lists every job with the env step it reached.
+measurements and test runs beside it); each pause is appended to `<run_dir>.pauses` beside the
+running jobs' run directories and subtracted from their ledger wall time (`wall_s`,
+`env_steps_per_s`; the pauses in `paused_s`). `status` lists every job with the env step it
+reached.
 
 `--quick`: the pipeline check (about two minutes on 2 cores): the plan's first two jobs with 800
 env steps in episodes of 400, 50 random policy steps and one-episode evaluations, into a
@@ -64,6 +67,7 @@ DEFAULT_PLAN = REPO / "benchmarks" / "campaign_plan.yaml"
 DEFAULT_RESULTS = REPO / "benchmarks" / "results"
 DEFAULT_ROOT = Path(os.environ.get("S2R_CAMPAIGN_ROOT", "~/s2r-runs/campaign")).expanduser()
 STATE = "campaign.json"  # in the root: the campaign's pid and its jobs' pids (pause / continue / status)
+PAUSED = "paused.json"  # in the root while paused: when, and the run directories of the jobs stopped
 QUICK = ["agent.init_steps=50", "env.episode_length=400"]
 QUICK_STEPS = 800
 
@@ -249,9 +253,10 @@ class Campaign:
         self.head = ""
 
     def _write_state(self) -> None:
-        running = {j.name: j.proc.pid for j in self.jobs if j.proc is not None and j.proc.poll() is None}
+        live = [j for j in self.jobs if j.proc is not None and j.proc.poll() is None]
         tmp = self.root / (STATE + ".tmp")
-        tmp.write_text(json.dumps({"pid": os.getpid(), "jobs": running}))
+        tmp.write_text(json.dumps({"pid": os.getpid(), "jobs": {j.name: j.proc.pid for j in live},  # type: ignore[union-attr]
+                                   "run_dirs": {j.name: str(j.run_dir) for j in live}}))
         tmp.replace(self.root / STATE)
 
     def _stop(self, signum: int | None, frame: Any) -> None:
@@ -291,6 +296,7 @@ class Campaign:
             commits = (job.run_dir.parent / f"{job.run_dir.name}.commits").read_text().split()
             dest = ledger.record(job.run_dir, self.results, job.key, command=job.info["command"][1:],
                                  overrides=job.overrides, repo=REPO, precision=job.info["precision"],
+                                 paused_s=paused_seconds(job.run_dir),
                                  extra={"git_commit": commits[-1], "git_commits": list(dict.fromkeys(commits))})
             job.state = "finished"
             final = ledger.entries(dest)[0].meta["final_return"]
@@ -330,6 +336,7 @@ class Campaign:
             self.code, self.head = snapshot(self.root)
         signal.signal(signal.SIGTERM, self._stop)
         signal.signal(signal.SIGINT, self._stop)
+        (self.root / PAUSED).unlink(missing_ok=True)  # a pause of a campaign killed while stopped
         for j in self.jobs:
             if ledger.find(self.results, j.key, j.steps, None if j.precision == "auto" else j.precision):
                 j.state = "done"
@@ -374,12 +381,47 @@ def status(jobs: list[Job], root: Path, results: Path) -> list[dict[str, Any]]:
     return out
 
 
+def pauses_path(run_dir: Path) -> Path:
+    """`<run_dir>.pauses`: one line `stop continue` (epoch seconds) per pause of the run."""
+    return run_dir.with_name(run_dir.name + ".pauses")
+
+
+def paused_seconds(run_dir: Path) -> float:
+    """The seconds the run spent paused (SIGSTOP) over all its segments."""
+    path = pauses_path(run_dir)
+    if not path.is_file():
+        return 0.0
+    total = 0.0
+    for line in path.read_text().splitlines():
+        stop, _, cont = line.partition(" ")
+        total += max(0.0, float(cont) - float(stop))
+    return total
+
+
+def _state_run_dirs(root: Path, state: dict[str, Any]) -> list[Path]:
+    """The running jobs' run directories (a state written before they were recorded in it: the
+    job's one run directory under the root, where it has exactly one)."""
+    if "run_dirs" in state:
+        return [Path(d) for d in state["run_dirs"].values()]
+    out = []
+    for name in state["jobs"]:
+        task, label, setting, seed = name.split("/")
+        found = sorted((root / task / label / setting).glob(f"*/{seed}"))
+        out += found if len(found) == 1 else []
+    return out
+
+
 def signal_campaign(root: Path, sig: int) -> dict[str, Any]:
+    """SIGSTOP (pause) or SIGCONT (continue) the campaign and its jobs; a continue records the
+    pause in each stopped job's `<run_dir>.pauses`."""
     state_file = root / STATE
     if not state_file.is_file():
         raise PlanError(f"no campaign is running under --root={str(root)!r} (no {STATE})")
     state = json.loads(state_file.read_text())
     pids = [int(state["pid"]), *map(int, state["jobs"].values())]
+    paused = root / PAUSED
+    if sig == signal.SIGSTOP and not paused.is_file():  # a second pause keeps the first one's start
+        paused.write_text(json.dumps({"t": time.time(), "run_dirs": [str(d) for d in _state_run_dirs(root, state)]}))
     sent = []
     for pid in pids:
         try:
@@ -387,7 +429,16 @@ def signal_campaign(root: Path, sig: int) -> dict[str, Any]:
             sent.append(pid)
         except ProcessLookupError:
             pass
-    return {"signalled": sent}
+    out: dict[str, Any] = {"signalled": sent}
+    if sig == signal.SIGCONT and paused.is_file():
+        info = json.loads(paused.read_text())
+        now = time.time()
+        for d in info["run_dirs"]:
+            with pauses_path(Path(d)).open("a") as f:
+                f.write(f"{info['t']:.3f} {now:.3f}\n")
+        paused.unlink()
+        out["paused_s"] = round(now - info["t"], 1)
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:

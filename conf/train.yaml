@@ -33,7 +33,8 @@ replay:
   n_step: 1                  # n-step returns (the paper: 1)
 
 eval:
-  every: 10000               # evaluate every this many ENV steps (and at the end)
+  every: 10000               # evaluate every this many ENV steps (at 0 and the end too; those due
+                             # in the random-action warm-up are played once, at the first update)
   episodes: 10               # deterministic episodes per evaluation (RAD: 10)
   seed_offset: 100000        # eval env seed = seed + seed_offset (separate from training)
   video: true                # mp4 of the first episode in run_dir/videos + GIF in TensorBoard

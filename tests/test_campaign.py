@@ -13,7 +13,7 @@ import time
 from pathlib import Path
 
 import pytest
-from helpers import BENCHMARKS, TINY
+from helpers import BENCHMARKS, TINY, load_benchmark
 
 from s2r_lightning import ledger
 from s2r_lightning.report import scan, summarise
@@ -140,3 +140,41 @@ def test_stop_after_stops_the_campaign_cleanly_by_itself(tmp_path: Path) -> None
     bad = subprocess.run(campaign("run", "--plan", str(plan), "--root", str(root), "--stop-after", "0"),
                          cwd=REPO, capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2 and bad.stderr.strip() == "error: --stop-after=0 is invalid; allowed: minutes > 0"
+
+
+def _proc_state(pid: int) -> str:
+    return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+
+
+def test_pause_stops_the_jobs_and_their_pauses_come_off_the_ledger_wall(tmp_path: Path) -> None:
+    cp = load_benchmark("campaign")
+    root = tmp_path / "runs"
+    run_dir = root / "cartpole_swingup" / "rad" / "default" / "32-true" / "seed_1"
+    run_dir.mkdir(parents=True)
+    procs = [subprocess.Popen(["sleep", "60"]) for _ in range(2)]  # the campaign and its job
+    try:
+        (root / "campaign.json").write_text(json.dumps({"pid": procs[0].pid, "jobs": {"cartpole_swingup/rad/default/seed_1": procs[1].pid}}))
+        cp.signal_campaign(root, signal.SIGSTOP)  # a state without run_dirs: the job's one run directory
+        time.sleep(0.05)
+        assert [_proc_state(p.pid) for p in procs] == ["T", "T"]
+        time.sleep(0.3)
+        out = cp.signal_campaign(root, signal.SIGCONT)
+        assert [_proc_state(p.pid) for p in procs] != ["T", "T"] and out["paused_s"] >= 0.3
+        assert not (root / cp.PAUSED).exists()
+    finally:
+        for p in procs:
+            p.kill()
+    first = cp.paused_seconds(run_dir)
+    assert 0.3 <= first < 5
+    (run_dir.parent / "seed_1.pauses").write_text((run_dir.parent / "seed_1.pauses").read_text() + "100.0 160.0\n")
+    assert cp.paused_seconds(run_dir) == pytest.approx(first + 60.0)
+
+    # the ledger's wall time is the training time less the pauses
+    (run_dir / "config.yaml").write_text("steps: 240\ntask:\n  action_repeat: 8\n")
+    (run_dir / "eval.csv").write_text("env_step,updates,episodes,return_mean\n240,20,1,12.5\n")
+    (run_dir / "metrics.csv").write_text("env_step,perf/elapsed_s,train/episode_return\n240,300.0,3.0\n")
+    key = ledger.Key("cartpole_swingup", "rad", 1, "default", "")
+    dest = ledger.record(run_dir, tmp_path / "results", key, command=["train"], overrides=[], repo=REPO,
+                         precision="32-true", paused_s=60.0)
+    meta = json.loads((dest / "run.json").read_text())
+    assert meta["wall_s"] == 240.0 and meta["env_steps_per_s"] == 1.0 and meta["paused_s"] == 60.0

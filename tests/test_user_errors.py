@@ -509,7 +509,19 @@ def test_cli_config_dir_with_a_user_agent_and_task(my_conf: Path, tmp_path: Path
     ["-m", "hydra/sweeper=tune", "run_dir=RUN"],  # Optuna's trials
 ])
 def test_one_literal_run_dir_for_a_sweep_of_several_jobs_is_refused(argv: list[str]) -> None:
-    with pytest.raises(ConfigError, match=r"^run_dir='RUN' is the same for every job of this -m sweep.*allowed: a run_dir with \$\{hydra:job\.num\}"):
+    with pytest.raises(ConfigError, match=r"^run_dir='RUN' is the same for every job of this -m sweep.*allowed: one distinct "
+                       r"run_dir per job, a run_dir with \$\{hydra:job\.num\}"):
+        preprocess_argv(argv)
+
+
+@pytest.mark.parametrize(("argv", "message"), [
+    (["-m", "run_dir=A,B", "seed=1,2"], "run_dir=A,B gives 2 folder(s) to 4 jobs"),
+    (["-m", "run_dir=A,A"], "run_dir=A,A gives 1 folder(s) to 2 jobs"),
+    (["-m", "run_dir=A,B", "agent=rad", "seed=range(1,4)"], "run_dir=A,B gives 2 folder(s) to 6 jobs"),
+    (["-m", "run_dir=A,B", "hydra/sweeper=tune"], "run_dir=A,B gives 2 folder(s) to more jobs"),
+])
+def test_a_swept_run_dir_with_fewer_folders_than_jobs_is_refused(argv: list[str], message: str) -> None:
+    with pytest.raises(ConfigError, match="^" + re.escape(message)):
         preprocess_argv(argv)
 
 
@@ -519,6 +531,9 @@ def test_one_literal_run_dir_for_a_sweep_of_several_jobs_is_refused(argv: list[s
     ["-m", "seed=1,2", "run_dir=RUN/${hydra:job.num}"],
     ["-m", "seed=1,2", "run_dir=RUN${s2r_sweep_suffix:}"],
     ["-m", "seed=1,2"],  # the default path names each job
+    ["-m", "run_dir=A,B"],  # one folder per job
+    ["-m", "run_dir=A,B", "seed=3", "agent=rad"],
+    ["-m", "run_dir=A/${hydra:job.num},B", "seed=1,2"],  # an interpolation: the user's naming
 ])
 def test_a_sweep_whose_jobs_get_their_own_run_dirs_passes(argv: list[str]) -> None:
     assert preprocess_argv(argv) == argv

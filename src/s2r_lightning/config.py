@@ -203,16 +203,37 @@ def check_sweep_run_dir(argv: Sequence[str]) -> None:
         return
     if not ({"-m", "--multirun"} & flags or any(o.key_or_group == "hydra.mode" and o.value() == "MULTIRUN" for o in parsed)):
         return
-    run_dir = [o for o in parsed if o.key_or_group == "run_dir" and not o.is_delete()]
-    # several jobs: a swept value, or a sweeper of its own (Optuna's trials)
-    jobs = any(o.is_sweep_override() or o.key_or_group.startswith(("hydra/sweeper", "hydra.sweeper")) for o in parsed)
-    if not run_dir or not jobs or run_dir[-1].is_sweep_override():
+    run_dirs = [o for o in parsed if o.key_or_group == "run_dir" and not o.is_delete()]
+    if not run_dirs or "${" in str(run_dirs[-1].input_line):
         return
-    if "${" in str(run_dir[-1].input_line):
+    run_dir = run_dirs[-1]
+    others = [o for o in parsed if o.key_or_group != "run_dir"]
+    # jobs per run_dir value: the product of the other sweeps (None: a sweeper's trials, an interval)
+    per_dir: int | None = 1
+    for o in others:
+        if o.key_or_group.startswith(("hydra/sweeper", "hydra.sweeper")):
+            per_dir = None
+        elif o.is_sweep_override() and per_dir is not None:
+            try:
+                per_dir *= len(list(o.sweep_string_iterator()))
+            except HydraException:  # an interval sweep: as many jobs as its sweeper draws
+                per_dir = None
+    tail = ("allowed: one distinct run_dir per job, a run_dir with ${hydra:job.num} or ${s2r_sweep_suffix:} in it, "
+            "or no run_dir= (the default path names each job)")
+    if not run_dir.is_sweep_override():
+        if per_dir == 1:
+            return
+        raise ConfigError(f"run_dir={str(run_dir.value())!r} is the same for every job of this -m sweep (each job after the first "
+                          f"would find the first one's run there); {tail}")
+    try:
+        values = list(run_dir.sweep_string_iterator())
+    except HydraException:  # Hydra refuses a run_dir it cannot enumerate itself
         return
-    raise ConfigError(f"run_dir={str(run_dir[-1].value())!r} is the same for every job of this -m sweep (each job after the first would find the "
-                      "first one's run there); allowed: a run_dir with ${hydra:job.num} or ${s2r_sweep_suffix:} "
-                      "in it, or no run_dir= (the default path names each job)")
+    if per_dir == 1 and len(set(values)) == len(values):
+        return
+    jobs = "more" if per_dir is None else str(len(values) * per_dir)
+    raise ConfigError(f"run_dir={run_dir.input_line.partition('=')[2]} gives {len(set(values))} folder(s) to {jobs} jobs of "
+                      f"this -m sweep (jobs would share a folder and find each other's runs there); {tail}")
 
 
 #: seeds go to numpy's legacy RandomState (dm_control tasks): below 2**32, derived ones too

@@ -103,7 +103,8 @@ def eval_rows(path: Path) -> list[dict[str, Any]]:
         return list(csv.DictReader(f))
 
 
-def _train_returns(metrics: Path) -> list[tuple[float, float]]:
+def train_returns(metrics: Path) -> list[tuple[float, float]]:
+    """(env step, return) of every training episode a metrics.csv logged, in order."""
     out = []
     if metrics.is_file():
         with metrics.open(newline="") as f:
@@ -139,15 +140,10 @@ def training_wall(run_dir: Path) -> tuple[float | None, float]:
     return wall, steps
 
 
-def _rate_and_wall(run_dir: Path) -> tuple[float | None, float | None]:
-    """(wall seconds of training, env steps per wall second)."""
-    wall, steps = training_wall(run_dir)
-    return wall, (steps / wall if wall else None)
-
-
 def record(run_dir: Path, root: Path, key: Key, *, command: list[str], overrides: list[str], repo: Path,
-           precision: str, extra: dict[str, Any] | None = None) -> Path:
-    """Write the ledger entry of the finished run in `run_dir`; return its folder.
+           precision: str, paused_s: float = 0.0, extra: dict[str, Any] | None = None) -> Path:
+    """Write the ledger entry of the finished run in `run_dir`; return its folder. `paused_s`:
+    seconds the run was stopped (SIGSTOP) while training, taken off its wall time.
 
     The entry is written to a temporary folder and renamed into place, so a kill leaves either
     the whole entry or none (an existing entry for the same key and precision is replaced)."""
@@ -159,13 +155,16 @@ def record(run_dir: Path, root: Path, key: Key, *, command: list[str], overrides
     if not evals:
         raise ValueError(f"{run_dir}: no eval.csv rows: not a finished run")
     last = evals[-1]
-    wall, rate = _rate_and_wall(run_dir)
+    wall, steps = training_wall(run_dir)
+    if wall is not None and 0 < paused_s < wall:  # a pause longer than the training: not during it
+        wall -= paused_s
+    rate = steps / wall if wall else None
     meta: dict[str, Any] = {
         "source": "run", "task": key.task, "agent": key.agent, "variant": key.variant, "overrides": list(overrides),
         "setting": key.setting, "precision": precision, "seed": key.seed, "budget_env_steps": int(cfg.steps),
         "action_repeat": int(cfg.task.action_repeat or 1), "env_steps": int(float(last["env_step"])),
         "updates": int(float(last["updates"])), "episodes": int(float(last["episodes"])),
-        "final_return": float(last["return_mean"]), "wall_s": wall, "env_steps_per_s": rate,
+        "final_return": float(last["return_mean"]), "wall_s": wall, "env_steps_per_s": rate, "paused_s": paused_s,
         "date": dt.datetime.now(dt.timezone.utc).strftime("%Y-%m-%d"), "git_commit": git_commit(repo),
         "machine": machine(), "command": " ".join(command),
     }
@@ -175,7 +174,7 @@ def record(run_dir: Path, root: Path, key: Key, *, command: list[str], overrides
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir(parents=True)
     shutil.copyfile(run_dir / "eval.csv", tmp / "eval.csv")
-    train = _train_returns(run_dir / "metrics.csv")
+    train = train_returns(run_dir / "metrics.csv")
     with (tmp / "train.csv").open("w", newline="") as f:
         w = csv.writer(f)
         w.writerow(["env_step", "return"])
