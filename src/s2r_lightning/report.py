@@ -261,6 +261,7 @@ def runs_lines(runs: list[RunRecord]) -> list[str]:
     """Per ledger run: where its numbers come from, machine, date, wall time and env steps/s."""
     lines = ["| task / agent / setting | seed | precision | source | env steps | date | machine | wall min | env steps/s |",
              "|---|---|---|---|---|---|---|---|---|"]
+    unpaused = False
     for r in runs:
         m = r.meta
         if not m:
@@ -270,8 +271,13 @@ def runs_lines(runs: list[RunRecord]) -> list[str]:
         where = mach.get("gpu") or f"{cpu.get('model', '?')}" + (" (AMX)" if "amx_bf16" in cpu.get("flags", []) else "")
         wall = f"{m['wall_s'] / 60:.0f}" if m.get("wall_s") else "-"
         rate = f"{m['env_steps_per_s']:.1f}" if m.get("env_steps_per_s") else "-"
+        if m.get("wall_s") and m.get("source") == "run" and "paused_s" not in m:
+            wall, rate, unpaused = wall + " *", rate + " *", True
         lines.append(f"| {r.task} / {r.agent} / {r.setting} | {r.seed} | {r.precision} | {r.source} | {m.get('env_steps', '?')} | "
                      f"{r.date} | {where} | {wall} | {rate} |")
+    if unpaused:
+        lines += ["", "\\* recorded before the campaign counted its pauses: the wall time includes time the run "
+                  "was paused (SIGSTOP), so it overstates the cost."]
     return lines
 
 
