@@ -10,7 +10,9 @@ from its run directory (`resume=auto`: the newest loadable checkpoint); otherwis
 A finished run is written into the ledger (s2r_lightning.ledger) and, with `--commit`, committed
 on its own (only its ledger folder). SIGTERM / Ctrl+C stop cleanly: each running job is sent
 SIGTERM, checkpoints and exits, and the campaign exits after them. The jobs also get SIGTERM if
-the campaign itself dies (kill -9), so a restart finds their run directories free. Killed any
+the campaign itself dies (kill -9), so a restart finds their run directories free (a job
+that was paused when its campaign died is continued by the restart, so it can checkpoint and
+exit). One campaign runs per root: a second start under the same root is refused. Killed any
 number of times, a job loses at most the env steps since its last checkpoint. `--stop-after M`
 does the same by itself M minutes after the start (for a machine lent for a known time: leave
 a few minutes for the checkpoint).
@@ -326,8 +328,40 @@ class Campaign:
                 return
         print(f"[campaign] committed {rel}", flush=True)
 
+    def _claim_root(self) -> None:
+        """One campaign per root: refuse while another one runs; after one that died, let its jobs
+        finish their exit first (a job stopped by `pause` holds its SIGTERM until it is continued,
+        and its run directory's lock until it exits)."""
+        state_file = self.root / STATE
+        if not state_file.is_file():
+            return
+        try:
+            state = json.loads(state_file.read_text())
+        except ValueError:  # a torn write of a campaign killed mid-write: nothing to reclaim
+            return
+        pid = int(state.get("pid", 0))
+        if pid != os.getpid() and _runs(pid, "campaign.py"):
+            raise PlanError(f"a campaign is already running under --root={str(self.root)!r} (pid {pid}); allowed: one "
+                            f"campaign per root (stop it with kill -TERM {pid}, or pass another --root)")
+        orphans = [int(p) for p in state.get("jobs", {}).values() if _runs(int(p), "s2r_lightning.train")]
+        if orphans:
+            end_pause(self.root)  # they were stopped until now: not training time
+        for p in orphans:
+            print(f"[campaign] a job of the campaign that died is still there (pid {p}): continuing it so it "
+                  "checkpoints and exits", flush=True)
+            os.kill(p, signal.SIGCONT)  # its pending SIGTERM (from its dying parent) is delivered now
+            os.kill(p, signal.SIGTERM)
+        deadline = time.monotonic() + 300
+        while any(_runs(p, "s2r_lightning.train") for p in orphans):
+            if time.monotonic() > deadline:
+                raise PlanError(f"the jobs {orphans} of a campaign that died did not exit within 300 s; allowed: "
+                                "start the campaign once they are gone (kill -TERM them)")
+            time.sleep(0.5)
+
     def run(self, working_tree: bool = False) -> None:
         self.root.mkdir(parents=True, exist_ok=True)
+        self._claim_root()
+        (self.root / PAUSED).unlink(missing_ok=True)  # a pause of a campaign that died with no job left
         if working_tree:
             dirty = subprocess.run(["git", "-C", str(REPO), "status", "--porcelain", "--", "src", "callbacks", "conf"],
                                    capture_output=True, text=True, check=False).stdout.strip()
@@ -336,7 +370,6 @@ class Campaign:
             self.code, self.head = snapshot(self.root)
         signal.signal(signal.SIGTERM, self._stop)
         signal.signal(signal.SIGINT, self._stop)
-        (self.root / PAUSED).unlink(missing_ok=True)  # a pause of a campaign killed while stopped
         for j in self.jobs:
             if ledger.find(self.results, j.key, j.steps, None if j.precision == "auto" else j.precision):
                 j.state = "done"
@@ -379,6 +412,22 @@ def status(jobs: list[Job], root: Path, results: Path) -> list[dict[str, Any]]:
                    "reached": progress(best) if best else 0, "precision": best.parent.name if best else None}
         out.append(row)
     return out
+
+
+def _runs(pid: int, marker: str) -> bool:
+    """Whether process `pid` is alive and its command line holds `marker` (a reused pid is not
+    taken for the process it replaced)."""
+    if pid <= 0:
+        return False
+    try:
+        cmdline = Path(f"/proc/{pid}/cmdline").read_bytes()
+    except OSError:  # gone (or no /proc): alive only if a signal can reach it
+        try:
+            os.kill(pid, 0)
+        except (ProcessLookupError, PermissionError):
+            return False
+        return not Path("/proc").is_dir()
+    return marker.encode() in cmdline and Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
 
 
 def pauses_path(run_dir: Path) -> Path:
@@ -430,15 +479,26 @@ def signal_campaign(root: Path, sig: int) -> dict[str, Any]:
         except ProcessLookupError:
             pass
     out: dict[str, Any] = {"signalled": sent}
-    if sig == signal.SIGCONT and paused.is_file():
-        info = json.loads(paused.read_text())
-        now = time.time()
-        for d in info["run_dirs"]:
-            with pauses_path(Path(d)).open("a") as f:
-                f.write(f"{info['t']:.3f} {now:.3f}\n")
-        paused.unlink()
-        out["paused_s"] = round(now - info["t"], 1)
+    if sig == signal.SIGCONT:
+        took = end_pause(root)
+        if took is not None:
+            out["paused_s"] = round(took, 1)
     return out
+
+
+def end_pause(root: Path) -> float | None:
+    """Close the pause in progress (if any): append it to each stopped job's `<run_dir>.pauses`;
+    its length in seconds."""
+    paused = root / PAUSED
+    if not paused.is_file():
+        return None
+    info = json.loads(paused.read_text())
+    now = time.time()
+    for d in info["run_dirs"]:
+        with pauses_path(Path(d)).open("a") as f:
+            f.write(f"{info['t']:.3f} {now:.3f}\n")
+    paused.unlink()
+    return now - float(info["t"])
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -178,3 +178,36 @@ def test_pause_stops_the_jobs_and_their_pauses_come_off_the_ledger_wall(tmp_path
                          precision="32-true", paused_s=60.0)
     meta = json.loads((dest / "run.json").read_text())
     assert meta["wall_s"] == 240.0 and meta["env_steps_per_s"] == 1.0 and meta["paused_s"] == 60.0
+
+
+def test_one_campaign_per_root_and_a_dead_ones_stopped_job_is_let_go(tmp_path: Path) -> None:
+    cp = load_benchmark("campaign")
+    root = tmp_path / "runs"
+    root.mkdir()
+    other = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)", "campaign.py"])
+    try:
+        (root / "campaign.json").write_text(json.dumps({"pid": other.pid, "jobs": {}}))
+        with pytest.raises(cp.PlanError, match=rf"^a campaign is already running under --root=.* \(pid {other.pid}\); allowed: one campaign per root"):
+            cp.Campaign([], root, tmp_path / "results", 1, False).run(working_tree=True)
+    finally:
+        other.kill()
+        other.wait()
+    # the campaign died (kill -9) while paused: its job got SIGTERM, which waits while it is stopped
+    job = subprocess.Popen([sys.executable, "-c", "import signal, sys, time\n"
+                            "signal.signal(signal.SIGTERM, lambda *a: sys.exit(0))\nprint('up', flush=True)\ntime.sleep(60)",
+                            "s2r_lightning.train"], stdout=subprocess.PIPE)
+    try:
+        assert job.stdout is not None and job.stdout.readline() == b"up\n"
+        run_dir = root / "cartpole_swingup" / "rad" / "default" / "32-true" / "seed_1"
+        run_dir.mkdir(parents=True)
+        (root / "campaign.json").write_text(json.dumps({"pid": other.pid, "jobs": {"cartpole_swingup/rad/default/seed_1": job.pid},
+                                                        "run_dirs": {"cartpole_swingup/rad/default/seed_1": str(run_dir)}}))
+        cp.signal_campaign(root, signal.SIGSTOP)
+        job.send_signal(signal.SIGTERM)  # what its dying parent sends
+        time.sleep(0.2)
+        assert _proc_state(job.pid) == "T"
+        cp.Campaign([], root, tmp_path / "results", 1, False)._claim_root()
+        assert job.wait(timeout=10) == 0  # continued, it handled its SIGTERM and left
+        assert cp.paused_seconds(run_dir) >= 0.2 and not (root / cp.PAUSED).exists()
+    finally:
+        job.kill()
