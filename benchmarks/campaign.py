@@ -415,19 +415,14 @@ def status(jobs: list[Job], root: Path, results: Path) -> list[dict[str, Any]]:
 
 
 def _runs(pid: int, marker: str) -> bool:
-    """Whether process `pid` is alive and its command line holds `marker` (a reused pid is not
-    taken for the process it replaced)."""
-    if pid <= 0:
-        return False
+    """Whether process `pid` is alive (not a zombie) and its command line holds `marker`, so a
+    reused pid is not taken for the process it replaced (Linux /proc; elsewhere: never)."""
     try:
         cmdline = Path(f"/proc/{pid}/cmdline").read_bytes()
-    except OSError:  # gone (or no /proc): alive only if a signal can reach it
-        try:
-            os.kill(pid, 0)
-        except (ProcessLookupError, PermissionError):
-            return False
-        return not Path("/proc").is_dir()
-    return marker.encode() in cmdline and Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except (OSError, IndexError):  # gone, or no /proc
+        return False
+    return pid > 0 and marker.encode() in cmdline and state != "Z"
 
 
 def pauses_path(run_dir: Path) -> Path:

@@ -34,7 +34,7 @@ from pathlib import Path
 from typing import Any
 
 from s2r_lightning.cli_runs import log_tail, start, train_command
-from s2r_lightning.ledger import train_returns, eval_rows, training_wall
+from s2r_lightning.ledger import eval_rows, train_returns, training_wall
 from s2r_lightning.machine import cpu_info
 
 REPO = Path(__file__).resolve().parents[1]
@@ -116,7 +116,7 @@ def main(argv: list[str] | None = None) -> None:
             shutil.rmtree(root, ignore_errors=True)
     print("| env step | A | B | B - A |")
     print("|---|---|---|---|")
-    for s, x, y in zip(out["eval_steps"], out["a_eval"], out["b_eval"]):
+    for s, x, y in zip(out["eval_steps"], out["a_eval"], out["b_eval"], strict=True):
         print(f"| {s:.0f} | {x:.1f} | {y:.1f} | {y - x:+.1f} |")
     print(f"training episodes identical: {out['train_episodes_identical']} of {out['train_episodes']}; "
           f"training wall A {walls['a'] or 0:.0f} s, B {walls['b'] or 0:.0f} s")
