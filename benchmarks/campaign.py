@@ -27,6 +27,11 @@ on the jobs' PYTHONPATH), so edits made while it runs never reach a job and ever
 names the commit(s) that produced it (`git_commits`, one per resumed segment). `--working-tree`
 runs the installed working tree instead (recorded as `<commit>+dirty` when it differs from HEAD).
 
+A job's `generalise: [image, default]` evaluates its final checkpoint in each of those settings
+once training is done (`python -m s2r_lightning.evaluate --setting S`, `eval_episodes` episodes on
+the evaluation split of the setting's backgrounds) and keeps the results in its ledger entry
+(`generalisation.json`); the report turns them into the generalisation table.
+
 Precision `auto` in the plan means the machine's: bf16-mixed where bf16 is native (AMX /
 AVX512-BF16 CPUs, Ampere+ GPUs), else 32-true; a job that was started in one precision is
 resumed in it. A ledger entry of any precision satisfies a job (the precision is recorded and
@@ -87,6 +92,7 @@ class Job:
     eval_every: int
     eval_episodes: int
     checkpoint_every: int
+    generalise: list[str] = field(default_factory=list)  # settings its final checkpoint is evaluated in
     state: str = "pending"  # pending | done | running | finished | failed | stopped
     reached: int = 0
     run_dir: Path | None = None
@@ -100,7 +106,8 @@ class Job:
         return f"{k.task}/{k.label}/{k.setting}/seed_{k.seed}"
 
 
-JOB_KEYS = {"task", "agent", "seed", "setting", "variant", "precision", "steps", "set"}
+JOB_KEYS = {"task", "agent", "seed", "setting", "variant", "precision", "steps", "set", "generalise"}
+SETTINGS = ("default", "image", "video")
 
 
 def load_plan(path: Path) -> tuple[list[Job], int]:
@@ -129,6 +136,9 @@ def load_plan(path: Path) -> tuple[list[Job], int]:
         variant = str(spec.get("variant") or "")
         if variant and variant not in variants:
             raise PlanError(f"{where}: variant={variant!r} is not in 'variants'; allowed: {sorted(variants) or 'none defined'}")
+        generalise = spec.get("generalise", [])
+        if not isinstance(generalise, list) or any(g not in SETTINGS for g in generalise):
+            raise PlanError(f"{where}: generalise={generalise!r} is invalid; allowed: a list of {', '.join(SETTINGS)}")
         seeds = spec["seed"] if isinstance(spec["seed"], list) else [spec["seed"]]
         for seed in seeds:
             if not isinstance(seed, int) or seed < 0:
@@ -140,7 +150,7 @@ def load_plan(path: Path) -> tuple[list[Job], int]:
             jobs.append(Job(key, int(spec.get("steps", d.get("steps", 100000))), precision,
                             [*map(str, variants.get(variant, [])), *map(str, spec.get("set", []))],
                             int(d.get("eval_every", 10000)), int(d.get("eval_episodes", 10)),
-                            int(d.get("checkpoint_every", 10000))))
+                            int(d.get("checkpoint_every", 10000)), [str(g) for g in generalise]))
     names = [j.name for j in jobs]
     dup = next((n for n in names if names.count(n) > 1), None)
     if dup:
@@ -270,15 +280,51 @@ class Campaign:
             if j.proc is not None and j.proc.poll() is None:
                 j.proc.send_signal(signal.SIGTERM)
 
+    def _env(self) -> dict[str, str]:
+        """A job's environment: its share of the cores, and the code snapshot."""
+        env = dict(os.environ, S2R_JOBS_SHARING_CPUS=str(self.slots))
+        if self.code is not None:  # the snapshot first: it shadows the installed working tree
+            env["PYTHONPATH"] = os.pathsep.join([str(self.code), *filter(None, [os.environ.get("PYTHONPATH")])])
+        return env
+
+    def _generalise(self, job: Job) -> dict[str, dict[str, Any]] | None:
+        """The job's final checkpoint evaluated in each of its `generalise` settings (the
+        evaluation photographs / videos of each; `python -m s2r_lightning.evaluate`), one after
+        the other. None when a stop arrives meanwhile (the job is then finished again on resume)."""
+        assert job.run_dir is not None
+        ckpt = job.run_dir / "checkpoints" / "last.ckpt"
+        out: dict[str, dict[str, Any]] = {}
+        for setting in job.generalise:
+            cmd = [sys.executable, "-m", "s2r_lightning.evaluate", str(ckpt), "--episodes", str(job.eval_episodes),
+                   "--setting", setting]
+            print(f"[evaluate] {job.name}: its final checkpoint in the {setting} setting", flush=True)
+            with log_path(job.run_dir).open("ab") as log:
+                proc = subprocess.Popen(cmd, cwd=REPO, env=self._env(), stdout=subprocess.PIPE, stderr=log,
+                                        start_new_session=True, preexec_fn=_die_with_parent)
+                while True:
+                    try:
+                        stdout, _ = proc.communicate(timeout=1.0)
+                        break
+                    except subprocess.TimeoutExpired:
+                        if self.stopping:
+                            proc.terminate()
+                            proc.wait()
+                            return None
+            if proc.returncode != 0:
+                print(f"[campaign] warning: evaluating {job.name} in {setting} failed (exit {proc.returncode}); "
+                      f"see {log_path(job.run_dir)}", flush=True)
+                continue
+            out[setting] = json.loads(stdout.decode().strip().splitlines()[-1])
+            print(f"[evaluate] {job.name} in {setting}: {out[setting]['episode_return_mean']:.1f}", flush=True)
+        return out
+
     def _start(self, job: Job) -> None:
         run_dir, precision = choose_run_dir(self.root, job)
         run_dir.parent.mkdir(parents=True, exist_ok=True)
         job.run_dir, job.info["precision"] = run_dir, precision
         cmd = command(job, run_dir, precision)
         job.info["command"] = cmd
-        env = dict(os.environ, S2R_JOBS_SHARING_CPUS=str(self.slots))
-        if self.code is not None:  # the snapshot first: it shadows the installed working tree
-            env["PYTHONPATH"] = os.pathsep.join([str(self.code), *filter(None, [os.environ.get("PYTHONPATH")])])
+        env = self._env()
         how = "resume" if checkpoint_step(run_dir) else "start"
         with (run_dir.parent / f"{run_dir.name}.commits").open("a") as f:  # one line per segment
             f.write(self.head + "\n")
@@ -294,11 +340,13 @@ class Campaign:
         job.proc = None
         job.reached = reached(job.run_dir)
         minutes = (time.time() - job.started) / 60
-        if rc == 0 and job.reached >= final_step(job.steps, run_action_repeat(job.run_dir) or 1):
+        done = rc == 0 and job.reached >= final_step(job.steps, run_action_repeat(job.run_dir) or 1)
+        generalisation = self._generalise(job) if done and job.generalise else {}
+        if done and generalisation is not None:
             commits = (job.run_dir.parent / f"{job.run_dir.name}.commits").read_text().split()
             dest = ledger.record(job.run_dir, self.results, job.key, command=job.info["command"][1:],
                                  overrides=job.overrides, repo=REPO, precision=job.info["precision"],
-                                 paused_s=paused_seconds(job.run_dir),
+                                 paused_s=paused_seconds(job.run_dir), generalisation=generalisation,
                                  extra={"git_commit": commits[-1], "git_commits": list(dict.fromkeys(commits))})
             job.state = "finished"
             final = ledger.entries(dest)[0].meta["final_return"]
@@ -349,8 +397,10 @@ class Campaign:
         for p in orphans:
             print(f"[campaign] a job of the campaign that died is still there (pid {p}): continuing it so it "
                   "checkpoints and exits", flush=True)
-            os.kill(p, signal.SIGCONT)  # its pending SIGTERM (from its dying parent) is delivered now
+            # SIGTERM while it is stopped merges with the one its dying parent sent (at most one is
+            # pending), then SIGCONT delivers it: it checkpoints and exits as on any stop
             os.kill(p, signal.SIGTERM)
+            os.kill(p, signal.SIGCONT)
         deadline = time.monotonic() + 300
         while any(_runs(p, "s2r_lightning.train") for p in orphans):
             if time.monotonic() > deadline:

@@ -35,9 +35,10 @@ jobs:
   - {task: cup_catch, agent: rad, seed: 2}
   - {task: cup_catch, agent: s2r, seed: 3}
   - {task: cup_catch, agent: rad, seed: 3}
-  # 5. distracting backgrounds (paper Sec. 5.1), evaluated in the setting
-  - {task: cartpole_swingup, agent: s2r, setting: image, seed: 1}
-  - {task: cartpole_swingup, agent: rad, setting: image, seed: 1}
+  # 5. distracting backgrounds (paper Sec. 5.1), evaluated in the setting during training; the final
+  # checkpoint then on the held-out evaluation photographs and on the default background
+  - {task: cartpole_swingup, agent: s2r, setting: image, seed: 1, generalise: [image, default]}
+  - {task: cartpole_swingup, agent: rad, setting: image, seed: 1, generalise: [image, default]}
   # 6. if time remains
   - {task: walker_walk, agent: s2r, seed: 1}
   - {task: walker_walk, agent: rad, seed: 1}

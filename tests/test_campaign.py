@@ -43,7 +43,8 @@ def campaign(*args: str) -> list[str]:
      ([{"task": "cartpole_swingup", "agent": "rad", "seed": 1, "variant": "narrow"}], "variant='narrow'"),
      ([{"task": "cartpole_swingup", "agent": "rad", "seed": "x"}], "seed='x'"),
      ([{"task": "cartpole_swingup", "agent": "rad", "seed": [1, 1]}], "appears twice"),
-     ([{"task": "cartpole_swingup", "agent": "rad", "seed": 1, "precision": "fp8"}], "precision='fp8'")],
+     ([{"task": "cartpole_swingup", "agent": "rad", "seed": 1, "precision": "fp8"}], "precision='fp8'"),
+     ([{"task": "cartpole_swingup", "agent": "rad", "seed": 1, "generalise": ["photo"]}], "generalise=['photo']")],
 )
 def test_bad_plans_are_one_line_errors(tmp_path: Path, jobs: list[dict], message: str) -> None:
     plan = write_plan(tmp_path / "plan.yaml", jobs)
@@ -64,7 +65,8 @@ def _wait_for(path: Path, proc: subprocess.Popen, timeout: float = 240) -> None:
 
 def test_kill_9_resumes_and_the_ledger_gets_every_job(tmp_path: Path) -> None:
     jobs = [{"task": "cartpole_swingup", "agent": "rad", "seed": 1, "set": TINY_SET},
-            {"task": "cartpole_swingup", "agent": "rad", "seed": 2, "variant": "wide", "set": TINY_SET}]
+            {"task": "cartpole_swingup", "agent": "rad", "seed": 2, "variant": "wide", "set": TINY_SET,
+             "generalise": ["default", "image"]}]
     plan = write_plan(tmp_path / "plan.yaml", jobs)
     root, results = tmp_path / "runs", tmp_path / "results"
     args = ["run", "--plan", str(plan), "--root", str(root), "--results", str(results)]
@@ -108,7 +110,13 @@ def test_kill_9_resumes_and_the_ledger_gets_every_job(tmp_path: Path) -> None:
         assert m["wall_s"] > 0 and m["env_steps_per_s"] > 0 and "trainer.threads=auto" in m["command"]
         assert (e.path / "eval.csv").read_text() == (root / e.path.relative_to(results) / "eval.csv").read_text()
         assert (e.path / "train.csv").read_text().startswith("env_step,return")
-    assert next(e for e in entries if e.key.variant == "wide").meta["overrides"][0] == "agent.hidden_dim=48"
+    wide = next(e for e in entries if e.key.variant == "wide")
+    assert wide.meta["overrides"][0] == "agent.hidden_dim=48"
+    # its final checkpoint evaluated in the settings the plan named, into its entry
+    assert "[evaluate] cartpole_swingup/rad+wide/default/seed_2 in image: " in out.stdout
+    assert sorted(wide.generalisation) == ["default", "image"]
+    assert wide.generalisation["image"]["env_step"] == 240 and len(wide.generalisation["image"]["returns"]) == 1
+    assert next(e for e in entries if e.key.seed == 1).generalisation == {}
     # the jobs ran a snapshot of HEAD, recorded once per segment (start, then resume)
     head = ledger.git_commit(REPO)
     assert (root / "code" / head / "s2r_lightning" / "conf" / "train.yaml").is_file()
@@ -184,8 +192,10 @@ def test_one_campaign_per_root_and_a_dead_ones_stopped_job_is_let_go(tmp_path: P
     cp = load_benchmark("campaign")
     root = tmp_path / "runs"
     root.mkdir()
-    other = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)", "campaign.py"])
+    other = subprocess.Popen([sys.executable, "-c", "import time; print('up', flush=True); time.sleep(60)", "campaign.py"],
+                             stdout=subprocess.PIPE)
     try:
+        assert other.stdout is not None and other.stdout.readline() == b"up\n"  # exec'd: its own command line
         (root / "campaign.json").write_text(json.dumps({"pid": other.pid, "jobs": {}}))
         with pytest.raises(cp.PlanError, match=rf"^a campaign is already running under --root=.* \(pid {other.pid}\); allowed: one campaign per root"):
             cp.Campaign([], root, tmp_path / "results", 1, False).run(working_tree=True)

@@ -106,3 +106,23 @@ def test_runs_table_marks_wall_times_that_include_pauses(tmp_path: Path) -> None
     assert rows[("| cartpole_swingup / rad / default", "2")].endswith("| 10 | 166.7 |")
     assert rows[("| cartpole_swingup / s2r / default", "1")].endswith("| 10 | 166.7 |")  # transcribed: no wall claim
     assert lines[-1].startswith("\\* recorded before the campaign counted its pauses")
+
+
+def test_generalisation_table_from_the_entries(tmp_path: Path) -> None:
+    from s2r_lightning.report import generalisation_lines
+
+    for seed, (own, default) in enumerate([(300.0, 200.0), (500.0, 100.0)], start=1):
+        d = entry(tmp_path, "rad", seed, [0, 100, own])
+        meta = json.loads((d / "run.json").read_text())
+        (d / "run.json").write_text(json.dumps({**meta, "setting": "image"}))
+        (d / ledger.GENERALISATION_JSON).write_text(json.dumps(
+            {"default": {"episode_return_mean": default}, "image": {"episode_return_mean": own - 10}}))
+    entry(tmp_path, "s2r", 1, [0, 100, 300])  # no generalisation: not in the table
+    runs = scan(tmp_path)
+    assert [r.generalisation.keys() for r in runs if r.agent == "rad"] == [{"default", "image"}] * 2
+    lines = generalisation_lines(runs)
+    assert lines[0] == ("| task | agent | trained on | last evaluation in training | final checkpoint on default | "
+                        "final checkpoint on image |")
+    assert lines[2:] == ["| cartpole_swingup | rad | image | 400 ± 100 (s1: 300, s2: 500) | 150 ± 50 (s1: 200, s2: 100) "
+                         "| 390 ± 100 (s1: 290, s2: 490) |"]
+    assert generalisation_lines([r for r in runs if r.agent == "s2r"]) == []

@@ -37,6 +37,9 @@ from s2r_lightning.budget import final_step
 
 RUN_JSON = "run.json"
 DIAGNOSTICS_CSV = "diagnostics.csv"
+#: the final checkpoint evaluated in other background settings: {setting: evaluate's JSON, trimmed}
+GENERALISATION_JSON = "generalisation.json"
+GENERALISATION_KEYS = ("episode_return_mean", "episode_return_std", "episodes", "returns", "env_step", "seed")
 SOURCES = ("run", "transcribed", "reference_implementation")
 
 
@@ -74,6 +77,12 @@ class Entry:
     @property
     def env_steps(self) -> int:
         return int(self.meta.get("env_steps", 0))
+
+    @property
+    def generalisation(self) -> dict[str, dict[str, Any]]:
+        """{evaluated setting: its result} of the final checkpoint ({} when none was run)."""
+        path = self.path / GENERALISATION_JSON
+        return json.loads(path.read_text()) if path.is_file() else {}
 
 
 def git_commit(repo: Path) -> str | None:
@@ -141,9 +150,11 @@ def training_wall(run_dir: Path) -> tuple[float | None, float]:
 
 
 def record(run_dir: Path, root: Path, key: Key, *, command: list[str], overrides: list[str], repo: Path,
-           precision: str, paused_s: float = 0.0, extra: dict[str, Any] | None = None) -> Path:
+           precision: str, paused_s: float = 0.0, extra: dict[str, Any] | None = None,
+           generalisation: dict[str, dict[str, Any]] | None = None) -> Path:
     """Write the ledger entry of the finished run in `run_dir`; return its folder. `paused_s`:
     seconds the run was stopped (SIGSTOP) while training, taken off its wall time.
+    `generalisation`: {setting: `python -m s2r_lightning.evaluate`'s JSON} of its final checkpoint.
 
     The entry is written to a temporary folder and renamed into place, so a kill leaves either
     the whole entry or none (an existing entry for the same key and precision is replaced)."""
@@ -181,6 +192,9 @@ def record(run_dir: Path, root: Path, key: Key, *, command: list[str], overrides
         w.writerows([int(s), f"{r:.6g}"] for s, r in train)
     edges = [float(r["env_step"]) for r in evals]
     diagnostics.write(tmp / DIAGNOSTICS_CSV, diagnostics.window_means(run_dir / "metrics.csv", edges))
+    if generalisation:
+        trimmed = {k: {f: v[f] for f in GENERALISATION_KEYS if f in v} for k, v in generalisation.items()}
+        (tmp / GENERALISATION_JSON).write_text(json.dumps(trimmed, indent=1, sort_keys=True) + "\n")
     (tmp / RUN_JSON).write_text(json.dumps(meta, indent=1, sort_keys=True) + "\n")
     if dest.exists():
         shutil.rmtree(dest)

@@ -58,6 +58,7 @@ class RunRecord:
     source: str = "run"  # run | transcribed | reference_implementation (ledger entries)
     date: str = ""
     meta: dict[str, Any] = field(default_factory=dict)  # a ledger entry's run.json
+    generalisation: dict[str, dict[str, Any]] = field(default_factory=dict)  # setting -> final checkpoint's result
 
     @property
     def group(self) -> tuple[str, str, str]:
@@ -106,7 +107,7 @@ def scan(root: Path) -> list[RunRecord]:
         runs.append(RunRecord(e.path, m["task"], e.key.label, m.get("setting", "default"), int(m["seed"]),
                               int(m.get("action_repeat", 1)), dict(sorted(evals.items())),
                               precision=str(m.get("precision", "?")), source=str(m.get("source", "run")),
-                              date=str(m.get("date", "")), meta=m))
+                              date=str(m.get("date", "")), meta=m, generalisation=e.generalisation))
     return sorted(runs, key=lambda r: (r.group, r.seed, str(r.path)))
 
 
@@ -281,8 +282,8 @@ def runs_lines(runs: list[RunRecord]) -> list[str]:
     return lines
 
 
-#: S2R's joint predictor on the next latent: its NLL, the NLL of a Gaussian at the batch mean and
-#: variance of the targets (what ignoring z and a scores), explained variance, target variance
+#: S2R's joint predictor on the next latent: its NLL, the NLL of predicting the targets' batch mean
+#: in the predictor's own family (what ignoring z and a scores), explained variance, target variance
 NEXT_LATENT = {"nll": "train/s2r/joint_nll_latent", "marginal": "train/s2r/joint_nll_latent_marginal",
                "r2": "train/s2r/joint_nll_latent_r2", "target_var": "train/s2r/target_var"}
 
@@ -320,6 +321,34 @@ def next_latent_lines(runs: list[RunRecord]) -> list[str]:
     head = "interval | NLL | marginal | gap | R² | target var"
     return ["| run | seed | " + head + " (first) | " + head + " (last) |",
             "|---|---|" + "---|" * 12, *rows]
+
+
+def generalisation_lines(runs: list[RunRecord]) -> list[str]:
+    """Per task / agent / training setting with final-checkpoint evaluations in other settings: the
+    last evaluation during training (in the training setting) and each evaluated setting, mean ±
+    s.e. over seeds with the per-seed values. [] when no run has any."""
+    groups = sorted({r.group for r in runs if r.generalisation})
+    if not groups:
+        return []
+    order = ["default", "image", "video"]
+    settings = sorted({s for r in runs for s in r.generalisation}, key=lambda s: (order.index(s) if s in order else 9, s))
+
+    def cell(values: dict[int, float]) -> str:
+        if not values:
+            return "-"
+        mean, se = mean_se(list(values.values()))
+        per = ", ".join(f"s{k}: {v:.0f}" for k, v in sorted(values.items()))
+        return f"{_pm(mean, se, len(values))} ({per})"
+
+    lines = ["| task | agent | trained on | last evaluation in training | " + " | ".join(f"final checkpoint on {s}" for s in settings) + " |",
+             "|---|---|---|---|" + "---|" * len(settings)]
+    for group in groups:
+        members = one_per_seed([r for r in runs if r.group == group and r.generalisation])
+        last = {r.seed: r.evals[max(r.evals)] for r in members if r.evals}
+        cols = [cell({r.seed: float(r.generalisation[s]["episode_return_mean"]) for r in members if s in r.generalisation})
+                for s in settings]
+        lines.append(f"| {group[0]} | {group[1]} | {group[2]} | {cell(last)} | " + " | ".join(cols) + " |")
+    return lines
 
 
 def write_block(path: Path, name: str, lines: list[str]) -> None:
@@ -469,6 +498,11 @@ def docs_lines(root: Path, runs: list[RunRecord], summary: dict[str, Any], colum
         lines += ["", "**S2R's next-latent prediction** (joint predictor, mean over each evaluation interval "
                   "ending at the env step named: NLL of the next latent, the marginal baseline's NLL, "
                   "their gap in nats per sample, above 0 = better than predicting the batch mean)", "", *latent]
+    general = generalisation_lines(runs)
+    if general:
+        lines += ["", "**Generalisation** (each run's final checkpoint, `python -m s2r_lightning.evaluate --setting S`: "
+                  "deterministic episodes on the evaluation split of each setting's backgrounds, an env seed of its "
+                  "own; mean ± s.e. over seeds (n) and per seed)", "", *general]
     lines += ["", "**Runs** (machine, date and cost of each; the command of each is in its run.json)", "", *runs_lines(runs)]
     return lines
 
@@ -502,9 +536,14 @@ def report(root: Path, out: Path, columns: list[int], reps: int = 2000, docs: Pa
     latent = next_latent_lines(runs)
     if latent:
         lines += ["## S2R's next-latent prediction", "",
-                  "Joint predictor, mean over each evaluation interval: the next latent's NLL, the NLL of a "
-                  "Gaussian at the batch mean and variance of the targets, and their gap (nats per sample; "
-                  "above 0 = the prediction beats the batch mean).", "", *latent, ""]
+                  "Joint predictor, mean over each evaluation interval: the next latent's NLL, the NLL of "
+                  "predicting the batch mean of the targets in the predictor's own family (unit variance unless "
+                  "the std is learned), and their gap (nats per sample; above 0 = the prediction beats the batch "
+                  "mean).", "", *latent, ""]
+    general = generalisation_lines(runs)
+    if general:
+        lines += ["## Generalisation", "", "Each run's final checkpoint evaluated on the evaluation split of other "
+                  "background settings (mean ± s.e. over seeds, n, per seed).", "", *general, ""]
     lines += ["## Curves", "", *(f"![{p.stem}]({p.name})" for p in pngs), ""]
     (out / "report.md").write_text("\n".join(lines))
     if docs is not None:
