@@ -28,6 +28,7 @@ import argparse
 import json
 import os
 import shutil
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -68,12 +69,37 @@ def compare(a_eval: dict[float, float], b_eval: dict[float, float], a_train: lis
     }
 
 
+def run_overrides(overrides: list[str], a: argparse.Namespace, run_dir: Path) -> list[str]:
+    return [f"task={a.task}", f"agent={a.agent}", f"seed={a.seed}", f"steps={a.steps}", f"eval.every={a.eval_every}",
+            f"eval.episodes={a.eval_episodes}", "eval.video=false", "logger.progress=false", "logger.tensorboard=false",
+            f"checkpoint.every={10 * a.steps}", f"run_dir={run_dir}", *a.extra, *overrides]
+
+
+def check_config(name: str, overrides: list[str]) -> None:
+    """Compose and validate a twin's config as the CLI would, so a mistyped override of B is said
+    before A trains (one line, exit 2)."""
+    from hydra import compose, initialize_config_dir
+    from hydra.errors import HydraException
+    from omegaconf.errors import OmegaConfBaseException
+
+    from s2r_lightning.config import CONF_DIR, preprocess_argv, validate
+    from s2r_lightning.schema import composition_error
+
+    try:
+        with initialize_config_dir(config_dir=str(CONF_DIR), version_base=None):
+            try:
+                cfg = compose(config_name="train", overrides=preprocess_argv(overrides))
+            except HydraException as err:
+                raise composition_error(err) or ValueError(str(err).strip().splitlines()[0]) from None
+        validate(cfg)
+    except (ValueError, HydraException, OmegaConfBaseException) as err:
+        print(f"error: run {name}: {err}", file=sys.stderr)
+        raise SystemExit(2) from None
+
+
 def train(name: str, overrides: list[str], a: argparse.Namespace, root: Path) -> Path:
     run_dir = root / name
-    cmd = train_command([f"task={a.task}", f"agent={a.agent}", f"seed={a.seed}", f"steps={a.steps}",
-                         f"eval.every={a.eval_every}", f"eval.episodes={a.eval_episodes}", "eval.video=false",
-                         "logger.progress=false", "logger.tensorboard=false", f"checkpoint.every={10 * a.steps}",
-                         f"run_dir={run_dir}", *a.extra, *overrides])
+    cmd = train_command(run_overrides(overrides, a, run_dir))
     print(f"[{name}] {' '.join(cmd[3:])}", flush=True)
     proc = start(cmd, run_dir, cwd=REPO, env=os.environ)
     if proc.wait() != 0:
@@ -103,6 +129,8 @@ def main(argv: list[str] | None = None) -> None:
             raise SystemExit(f"error: {flag}={value} is invalid; allowed: an integer >= 1")
     if a.keep is not None and a.keep.exists() and any(a.keep.iterdir()):
         raise SystemExit(f"error: --keep={str(a.keep)!r} is not empty; allowed: a new or empty folder")
+    for name, overrides in (("a", a.a), ("b", a.b)):
+        check_config(name, run_overrides(overrides, a, Path(tempfile.gettempdir()) / "s2r_twin_check" / name))
     root = a.keep or Path(tempfile.mkdtemp(prefix="s2r_twin_"))
     try:
         t0 = time.perf_counter()

@@ -48,3 +48,15 @@ def test_twins_with_the_same_config_learn_the_same(tmp_path: Path) -> None:
     assert (tmp_path / "twins" / "a" / "eval.csv").is_file()  # --keep keeps both runs
     again = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
     assert again.returncode != 0 and "--keep" in again.stderr and "Traceback" not in again.stderr
+
+
+def test_a_bad_override_of_either_twin_is_said_before_anything_trains(twin, tmp_path: Path, capsys) -> None:
+    keep = tmp_path / "twins"
+    with pytest.raises(SystemExit) as exit_info:
+        twin.main(["--b", "agent.batch_size=0", "--keep", str(keep)])
+    assert exit_info.value.code == 2
+    assert capsys.readouterr().err.strip() == "error: run b: agent.batch_size=0 is invalid; allowed: an integer >= 1"
+    with pytest.raises(SystemExit):
+        twin.main(["--a", "agent.no_such_key=1", "--b", "trainer.compile=update", "--keep", str(keep)])
+    assert capsys.readouterr().err.startswith("error: run a: agent.no_such_key is not a config key")
+    assert not keep.exists()  # nothing trained, nothing written
