@@ -590,7 +590,12 @@ def main(argv: list[str] | None = None) -> int:
     for r in rows:
         print(f"  {r['job']:<48} {r['state']:<8} " + (f"{r['final']:.1f} ({r['precision']}, {r['source']})"
               if r["state"] == "done" else f"{r['reached']} env steps" + (f" ({r['precision']})" if r["precision"] else "")))
-    print(json.dumps({"root": str(root), "results": str(results), "jobs": rows}))
+    paused = root / PAUSED
+    since = float(json.loads(paused.read_text())["t"]) if paused.is_file() and (root / STATE).is_file() else None
+    if since is not None:
+        print(f"  paused since {time.strftime('%Y-%m-%d %H:%M:%S', time.localtime(since))}: "
+              f"python benchmarks/campaign.py continue resumes it")
+    print(json.dumps({"root": str(root), "results": str(results), "jobs": rows, "paused_since": since}))
     return 0
 
 

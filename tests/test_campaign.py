@@ -165,6 +165,8 @@ def test_pause_stops_the_jobs_and_their_pauses_come_off_the_ledger_wall(tmp_path
         cp.signal_campaign(root, signal.SIGSTOP)  # a state without run_dirs: the job's one run directory
         time.sleep(0.05)
         assert [_proc_state(p.pid) for p in procs] == ["T", "T"]
+        shown = subprocess.run(campaign("status", "--root", str(root)), capture_output=True, text=True, timeout=120)
+        assert "paused since" in shown.stdout and json.loads(shown.stdout.strip().splitlines()[-1])["paused_since"] > 0
         time.sleep(0.3)
         out = cp.signal_campaign(root, signal.SIGCONT)
         assert [_proc_state(p.pid) for p in procs] != ["T", "T"] and out["paused_s"] >= 0.3
@@ -173,7 +175,7 @@ def test_pause_stops_the_jobs_and_their_pauses_come_off_the_ledger_wall(tmp_path
         for p in procs:
             p.kill()
     first = cp.paused_seconds(run_dir)
-    assert 0.3 <= first < 5
+    assert 0.3 <= first < 120  # the pause, status call included
     (run_dir.parent / "seed_1.pauses").write_text((run_dir.parent / "seed_1.pauses").read_text() + "100.0 160.0\n")
     assert cp.paused_seconds(run_dir) == pytest.approx(first + 60.0)
 
