@@ -427,7 +427,7 @@ class Campaign:
         print(f"[campaign] {len(self.jobs) - len(todo)} of {len(self.jobs)} jobs in the ledger; "
               f"{self.slots} at a time; root {self.root}", flush=True)
         while True:
-            if self.deadline is not None and time.monotonic() >= self.deadline:
+            if self.deadline is not None and not self.stopping and time.monotonic() >= self.deadline:  # once: a second SIGTERM could land in the job's exit
                 self._stop(None, None)
             running = [j for j in self.jobs if j.state == "running"]
             for j in running:
