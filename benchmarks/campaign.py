@@ -68,6 +68,7 @@ from typing import Any
 from s2r_lightning import ledger
 from s2r_lightning.budget import final_step, run_action_repeat
 from s2r_lightning.cli_runs import log_path, log_tail, start, train_command
+from s2r_lightning.evaluate import SETTINGS  # what --setting takes
 
 REPO = Path(__file__).resolve().parents[1]
 DEFAULT_PLAN = REPO / "benchmarks" / "campaign_plan.yaml"
@@ -107,7 +108,6 @@ class Job:
 
 
 JOB_KEYS = {"task", "agent", "seed", "setting", "variant", "precision", "steps", "set", "generalise"}
-SETTINGS = ("default", "image", "video")
 
 
 def load_plan(path: Path) -> tuple[list[Job], int]:
