@@ -40,8 +40,9 @@ shown by the report), unless the job names one.
 `pause` / `continue` send SIGSTOP / SIGCONT to the campaign and its jobs (for timing
 measurements and test runs beside it); each pause is appended to `<run_dir>.pauses` beside the
 running jobs' run directories and subtracted from their ledger wall time (`wall_s`,
-`env_steps_per_s`; the pauses in `paused_s`). `status` lists every job with the env step it
-reached.
+`env_steps_per_s`; the pauses in `paused_s`). `status` lists every job: done, running, partial
+(started, not running) or pending; for a started one the env step it reached, its last
+evaluation, its rate over its last evaluation interval and the hours left at that rate.
 
 `--quick`: the pipeline check (about two minutes on 2 cores): the plan's first two jobs with 800
 env steps in episodes of 400, 50 random policy steps and one-episode evaluations, into a
@@ -448,8 +449,46 @@ class Campaign:
 # ---------------------------------------------------------------------------------------- CLI
 
 
+def live_run_dirs(root: Path) -> set[str]:
+    """The run directories of the jobs a live campaign under root is running now."""
+    try:
+        state = json.loads((root / STATE).read_text())
+    except (OSError, ValueError):  # no campaign, or a torn write of one killed mid-write
+        return set()
+    return set(state.get("run_dirs", {}).values()) if _runs(int(state.get("pid", 0)), "campaign.py") else set()
+
+
+#: env steps of the most recent training the `status` rate is measured over
+PACE_WINDOW = 10_000
+
+
+def pace(run_dir: Path, budget: int) -> dict[str, Any]:
+    """The run's last evaluation; its training rate over its last PACE_WINDOW env steps of
+    learning (updates > 0: the random-action warm-up runs several times faster), evaluations
+    included and wall time as the run counts it (pauses included); the hours to `budget` env steps
+    at that rate."""
+    out: dict[str, Any] = {}
+    evals = ledger.eval_rows(run_dir / "eval.csv")
+    if evals:
+        out["last_eval"] = {"env_step": int(float(evals[-1]["env_step"])),
+                            "return": round(float(evals[-1]["return_mean"]), 1)}
+    rows = [(float(r["env_step"]), float(r["perf/elapsed_s"])) for r in ledger.csv_rows(run_dir / "metrics.csv")
+            if r.get("perf/elapsed_s") and r.get("env_step") and float(r.get("updates") or 0) > 0]
+    if len(rows) >= 2:
+        last_step, last_s = rows[-1]
+        first_step, first_s = next(r for r in rows if r[0] >= last_step - PACE_WINDOW)
+        if last_step > first_step and last_s > first_s:
+            rate = (last_step - first_step) / (last_s - first_s)
+            out["env_steps_per_s"] = round(rate, 2)
+            out["hours_left"] = round(max(0, budget - progress(run_dir)) / rate / 3600, 2)
+    return out
+
+
 def status(jobs: list[Job], root: Path, results: Path) -> list[dict[str, Any]]:
+    """Every job's state: done (in the ledger), running (a live campaign's job), partial (started,
+    not running) or pending; for a started job the env step it reached and its `pace`."""
     out = []
+    live = live_run_dirs(root)
     for j in jobs:
         entry = ledger.find(results, j.key, j.steps, None if j.precision == "auto" else j.precision)
         if entry is not None:
@@ -458,10 +497,30 @@ def status(jobs: list[Job], root: Path, results: Path) -> list[dict[str, Any]]:
         else:
             dirs = run_dirs(root, j)
             best = max(dirs, key=progress) if dirs else None
-            row = {"job": j.name, "state": "partial" if best and progress(best) else "pending",
+            state = "pending"
+            if best is not None and str(best) in live:
+                state = "running"
+            elif best is not None and progress(best):
+                state = "partial"
+            row = {"job": j.name, "state": state,
                    "reached": progress(best) if best else 0, "precision": best.parent.name if best else None}
+            if best is not None:
+                row.update(pace(best, j.steps))
         out.append(row)
     return out
+
+
+def status_line(row: dict[str, Any]) -> str:
+    """One job's line of `status`."""
+    head = f"  {row['job']:<48} {row['state']:<8} "
+    if row["state"] == "done":
+        return head + f"{row['final']:.1f} ({row['precision']}, {row['source']})"
+    text = f"{row['reached']} env steps" + (f" ({row['precision']})" if row["precision"] else "")
+    if "last_eval" in row:
+        text += f"; eval {row['last_eval']['return']:.1f} at {row['last_eval']['env_step']}"
+    if "hours_left" in row:
+        text += f"; {row['env_steps_per_s']:.1f} env steps/s, about {row['hours_left']:.1f} h to go"
+    return head + text
 
 
 def _runs(pid: int, marker: str) -> bool:
@@ -588,8 +647,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     rows = status(jobs, root, results)
     for r in rows:
-        print(f"  {r['job']:<48} {r['state']:<8} " + (f"{r['final']:.1f} ({r['precision']}, {r['source']})"
-              if r["state"] == "done" else f"{r['reached']} env steps" + (f" ({r['precision']})" if r["precision"] else "")))
+        print(status_line(r))
     paused = root / PAUSED
     since = float(json.loads(paused.read_text())["t"]) if paused.is_file() and (root / STATE).is_file() else None
     if since is not None:

@@ -105,11 +105,15 @@ def machine() -> dict[str, Any]:
     return info
 
 
-def eval_rows(path: Path) -> list[dict[str, Any]]:
+def csv_rows(path: Path) -> list[dict[str, Any]]:
+    """A CSV file's rows as dicts ([] when there is no file)."""
     if not path.is_file():
         return []
     with path.open(newline="") as f:
         return list(csv.DictReader(f))
+
+
+eval_rows = csv_rows  # an eval.csv's rows
 
 
 def train_returns(metrics: Path) -> list[tuple[float, float]]:
