@@ -14,9 +14,12 @@ jobs:
   # 1. cartpole_swingup, S2R against RAD, seeds 1-5, interleaved so a partial campaign stays paired
   - {task: cartpole_swingup, agent: s2r, seed: 1}
   - {task: cartpole_swingup, agent: rad, seed: 1}
-  # RAD seed 3 ahead of S2R seed 2: on a 2-core CPU a RAD run (~2.5 h) can finish between
-  # interruptions, an S2R run (~6 h) cannot; a started job is resumed where it stands
+  # RAD's seeds ahead of S2R's: on a 2-core CPU without native bf16 a RAD run (~2.7 h in 32-true)
+  # can finish between interruptions that lose the run directories, an S2R run (~5.5 h) cannot;
+  # a started job is resumed where it stands when its turn comes
   - {task: cartpole_swingup, agent: rad, seed: 3}
+  - {task: cartpole_swingup, agent: rad, seed: 4}
+  - {task: cartpole_swingup, agent: rad, seed: 5}
   - {task: cartpole_swingup, agent: s2r, seed: 2}
   - {task: cartpole_swingup, agent: rad, seed: 2}
   # 2. the next-latent target (s'_j cropped like s_j), paired with the default by seed: its seed 1
@@ -25,9 +28,7 @@ jobs:
   - {task: cartpole_swingup, agent: s2r, seed: 3}
   - {task: cartpole_swingup, agent: s2r, variant: shared_crop, seed: [2, 3]}
   - {task: cartpole_swingup, agent: s2r, seed: 4}
-  - {task: cartpole_swingup, agent: rad, seed: 4}
   - {task: cartpole_swingup, agent: s2r, seed: 5}
-  - {task: cartpole_swingup, agent: rad, seed: 5}
   # 3. the main command's task
   - {task: cup_catch, agent: s2r, seed: 1}
   - {task: cup_catch, agent: rad, seed: 1}
