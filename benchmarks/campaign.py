@@ -17,6 +17,13 @@ number of times, a job loses at most the env steps since its last checkpoint. `-
 does the same by itself M minutes after the start (for a machine lent for a known time: leave
 a few minutes for the checkpoint).
 
+A plan job: `task`, `agent`, `seed` (one or a list), and optionally `setting`, `steps`,
+`precision`, `variant` (a named override set of the plan's `variants:`; part of the job's
+identity: its own run directories and ledger group `<agent>+<variant>`), `set` (overrides for
+this job alone, not part of its identity: a job differing from another only by `set` shares
+its run directory and ledger entry, so anything that changes what is learned belongs in a
+variant) and `generalise`.
+
 Jobs at a time: `--jobs` (default: the plan's `jobs_at_a_time`). Each job runs with
 `trainer.threads=auto` and S2R_JOBS_SHARING_CPUS=<jobs>, i.e. cores // jobs torch threads.
 `benchmarks/concurrency.py` measures which setting gives the most env steps per second.
@@ -264,12 +271,14 @@ class Campaign:
         self.deadline = None if stop_after_s is None else time.monotonic() + stop_after_s
         self.code: Path | None = None
         self.head = ""
+        self.evaluating: dict[str, int] = {}  # job name -> pid of its `generalise` evaluation
 
     def _write_state(self) -> None:
         live = [j for j in self.jobs if j.proc is not None and j.proc.poll() is None]
         tmp = self.root / (STATE + ".tmp")
         tmp.write_text(json.dumps({"pid": os.getpid(), "jobs": {j.name: j.proc.pid for j in live},  # type: ignore[union-attr]
-                                   "run_dirs": {j.name: str(j.run_dir) for j in live}}))
+                                   "run_dirs": {j.name: str(j.run_dir) for j in live},
+                                   "evaluating": dict(self.evaluating)}))
         tmp.replace(self.root / STATE)
 
     def _stop(self, signum: int | None, frame: Any) -> None:
@@ -288,36 +297,57 @@ class Campaign:
             env["PYTHONPATH"] = os.pathsep.join([str(self.code), *filter(None, [os.environ.get("PYTHONPATH")])])
         return env
 
-    def _generalise(self, job: Job) -> dict[str, dict[str, Any]] | None:
-        """The job's final checkpoint evaluated in each of its `generalise` settings (the
-        evaluation photographs / videos of each; `python -m s2r_lightning.evaluate`), one after
-        the other. None when a stop arrives meanwhile (the job is then finished again on resume)."""
+    def _generalise(self, job: Job) -> tuple[dict[str, dict[str, Any]], list[str]] | None:
+        """(results, failed settings): the job's final checkpoint evaluated in each of its
+        `generalise` settings (the evaluation photographs / videos of each;
+        `python -m s2r_lightning.evaluate`), one after the other. None when a stop (a signal or
+        the --stop-after deadline) arrives meanwhile: the job is then finished again on resume.
+
+        The job has stopped training: the state no longer lists it among the training jobs, so a
+        pause now is not taken off its training time; the evaluation's pid is in the state, so
+        `pause` stops it too."""
         assert job.run_dir is not None
         ckpt = job.run_dir / "checkpoints" / "last.ckpt"
         out: dict[str, dict[str, Any]] = {}
-        for setting in job.generalise:
-            cmd = [sys.executable, "-m", "s2r_lightning.evaluate", str(ckpt), "--episodes", str(job.eval_episodes),
-                   "--setting", setting]
-            print(f"[evaluate] {job.name}: its final checkpoint in the {setting} setting", flush=True)
-            with log_path(job.run_dir).open("ab") as log:
-                proc = subprocess.Popen(cmd, cwd=REPO, env=self._env(), stdout=subprocess.PIPE, stderr=log,
-                                        start_new_session=True, preexec_fn=_die_with_parent)
-                while True:
-                    try:
-                        stdout, _ = proc.communicate(timeout=1.0)
-                        break
-                    except subprocess.TimeoutExpired:
-                        if self.stopping:
-                            proc.terminate()
-                            proc.wait()
-                            return None
-            if proc.returncode != 0:
-                print(f"[campaign] warning: evaluating {job.name} in {setting} failed (exit {proc.returncode}); "
-                      f"see {log_path(job.run_dir)}", flush=True)
-                continue
-            out[setting] = json.loads(stdout.decode().strip().splitlines()[-1])
-            print(f"[evaluate] {job.name} in {setting}: {out[setting]['episode_return_mean']:.1f}", flush=True)
-        return out
+        failed: list[str] = []
+        self._write_state()
+        try:
+            for setting in job.generalise:
+                cmd = [sys.executable, "-m", "s2r_lightning.evaluate", str(ckpt), "--episodes", str(job.eval_episodes),
+                       "--setting", setting]
+                print(f"[evaluate] {job.name}: its final checkpoint in the {setting} setting", flush=True)
+                with log_path(job.run_dir).open("ab") as log:
+                    proc = subprocess.Popen(cmd, cwd=REPO, env=self._env(), stdout=subprocess.PIPE, stderr=log,
+                                            start_new_session=True, preexec_fn=_die_with_parent)
+                    self.evaluating[job.name] = proc.pid
+                    self._write_state()
+                    while True:
+                        try:
+                            stdout, _ = proc.communicate(timeout=1.0)
+                            break
+                        except subprocess.TimeoutExpired:
+                            self._check_deadline()
+                            if self.stopping:
+                                proc.terminate()
+                                proc.wait()
+                                return None
+                if proc.returncode != 0:
+                    print(f"[campaign] warning: evaluating {job.name} in {setting} failed (exit {proc.returncode}); "
+                          f"see {log_path(job.run_dir)}", flush=True)
+                    failed.append(setting)
+                    continue
+                out[setting] = json.loads(stdout.decode().strip().splitlines()[-1])
+                print(f"[evaluate] {job.name} in {setting}: {out[setting]['episode_return_mean']:.1f}", flush=True)
+        finally:
+            self.evaluating.pop(job.name, None)
+            self._write_state()
+        return out, failed
+
+    def _check_deadline(self) -> None:
+        """Stop the campaign once --stop-after has passed (once: a second SIGTERM could land in a
+        job's exit)."""
+        if self.deadline is not None and not self.stopping and time.monotonic() >= self.deadline:
+            self._stop(None, None)
 
     def _start(self, job: Job) -> None:
         run_dir, precision = choose_run_dir(self.root, job)
@@ -342,8 +372,13 @@ class Campaign:
         job.reached = reached(job.run_dir)
         minutes = (time.time() - job.started) / 60
         done = rc == 0 and job.reached >= final_step(job.steps, run_action_repeat(job.run_dir) or 1)
-        generalisation = self._generalise(job) if done and job.generalise else {}
-        if done and generalisation is not None:
+        evaluated = self._generalise(job) if done and job.generalise else ({}, [])
+        generalisation, failed = evaluated if evaluated is not None else (None, [])
+        if done and failed:  # an entry without a setting it asks for would never be completed
+            job.state = "failed"
+            print(f"[failed] {job.name}: trained, not recorded: its evaluation in {', '.join(failed)} failed; the next "
+                  f"campaign start evaluates it again (see {log_path(job.run_dir)})", flush=True)
+        elif done and generalisation is not None:
             commits = (job.run_dir.parent / f"{job.run_dir.name}.commits").read_text().split()
             dest = ledger.record(job.run_dir, self.results, job.key, command=job.info["command"][1:],
                                  overrides=job.overrides, repo=REPO, precision=job.info["precision"],
@@ -393,6 +428,10 @@ class Campaign:
             raise PlanError(f"a campaign is already running under --root={str(self.root)!r} (pid {pid}); allowed: one "
                             f"campaign per root (stop it with kill -TERM {pid}, or pass another --root)")
         orphans = [int(p) for p in state.get("jobs", {}).values() if _runs(int(p), "s2r_lightning.train")]
+        for p in state.get("evaluating", {}).values():  # a dead campaign's paused evaluation: let it go
+            if _runs(int(p), "s2r_lightning.evaluate"):
+                os.kill(int(p), signal.SIGTERM)
+                os.kill(int(p), signal.SIGCONT)
         if orphans:
             end_pause(self.root)  # they were stopped until now: not training time
         for p in orphans:
@@ -428,8 +467,7 @@ class Campaign:
         print(f"[campaign] {len(self.jobs) - len(todo)} of {len(self.jobs)} jobs in the ledger; "
               f"{self.slots} at a time; root {self.root}", flush=True)
         while True:
-            if self.deadline is not None and not self.stopping and time.monotonic() >= self.deadline:  # once: a second SIGTERM could land in the job's exit
-                self._stop(None, None)
+            self._check_deadline()
             running = [j for j in self.jobs if j.state == "running"]
             for j in running:
                 if j.proc is not None and j.proc.poll() is not None:
@@ -437,8 +475,17 @@ class Campaign:
             running = [j for j in self.jobs if j.state == "running"]
             pending = [j for j in self.jobs if j.state == "pending"]
             if not self.stopping:
-                for j in pending[: self.slots - len(running)]:
+                free = self.slots - len(running)
+                for j in pending:
+                    if free <= 0:
+                        break
+                    # the ledger again: another campaign (another root, the same ledger) may have
+                    # recorded the job since this one started
+                    if ledger.find(self.results, j.key, j.steps, None if j.precision == "auto" else j.precision):
+                        j.state = "done"
+                        continue
                     self._start(j)
+                    free -= 1
             self._write_state()
             if not any(j.state == "running" for j in self.jobs) and (self.stopping or not pending):
                 break
@@ -449,13 +496,20 @@ class Campaign:
 # ---------------------------------------------------------------------------------------- CLI
 
 
-def live_run_dirs(root: Path) -> set[str]:
-    """The run directories of the jobs a live campaign under root is running now."""
+def live_state(root: Path) -> dict[str, Any] | None:
+    """The state of the campaign running under root; None when none runs (no state, or one left by
+    a campaign that died)."""
     try:
         state = json.loads((root / STATE).read_text())
     except (OSError, ValueError):  # no campaign, or a torn write of one killed mid-write
-        return set()
-    return set(state.get("run_dirs", {}).values()) if _runs(int(state.get("pid", 0)), "campaign.py") else set()
+        return None
+    return state if _runs(int(state.get("pid", 0)), "campaign.py") else None
+
+
+def live_run_dirs(root: Path) -> set[str]:
+    """The run directories of the jobs a live campaign under root is training now."""
+    state = live_state(root)
+    return set(state.get("run_dirs", {}).values()) if state else set()
 
 
 #: env steps of the most recent training the `status` rate is measured over
@@ -571,10 +625,24 @@ def signal_campaign(root: Path, sig: int) -> dict[str, Any]:
     if not state_file.is_file():
         raise PlanError(f"no campaign is running under --root={str(root)!r} (no {STATE})")
     state = json.loads(state_file.read_text())
-    pids = [int(state["pid"]), *map(int, state["jobs"].values())]
+    campaign_pid = int(state["pid"])
+    # only the processes the state names that still are what it says (a pid may have been reused)
+    pids = [pid for pid, marker in [(campaign_pid, "campaign.py"),
+                                    *((int(p), "s2r_lightning.train") for p in state["jobs"].values()),
+                                    *((int(p), "s2r_lightning.evaluate") for p in state.get("evaluating", {}).values())]
+            if _runs(pid, marker)]
     paused = root / PAUSED
-    if sig == signal.SIGSTOP and not paused.is_file():  # a second pause keeps the first one's start
-        paused.write_text(json.dumps({"t": time.time(), "run_dirs": [str(d) for d in _state_run_dirs(root, state)]}))
+    if sig == signal.SIGSTOP:
+        if campaign_pid not in pids:
+            raise PlanError(f"no campaign is running under --root={str(root)!r} (its {STATE} is left from one that "
+                            f"died, pid {campaign_pid}); allowed: pause a running campaign")
+        if not paused.is_file():  # a second pause keeps the first one's start
+            paused.write_text(json.dumps({"t": time.time(), "run_dirs": [str(d) for d in _state_run_dirs(root, state)]}))
+    out: dict[str, Any] = {}
+    if sig == signal.SIGCONT:  # the pause ends now: recorded before the jobs run again
+        took = end_pause(root)
+        if took is not None:
+            out["paused_s"] = round(took, 1)
     sent = []
     for pid in pids:
         try:
@@ -582,12 +650,7 @@ def signal_campaign(root: Path, sig: int) -> dict[str, Any]:
             sent.append(pid)
         except ProcessLookupError:
             pass
-    out: dict[str, Any] = {"signalled": sent}
-    if sig == signal.SIGCONT:
-        took = end_pause(root)
-        if took is not None:
-            out["paused_s"] = round(took, 1)
-    return out
+    return {"signalled": sent, **out}
 
 
 def end_pause(root: Path) -> float | None:
@@ -649,7 +712,7 @@ def main(argv: list[str] | None = None) -> int:
     for r in rows:
         print(status_line(r))
     paused = root / PAUSED
-    since = float(json.loads(paused.read_text())["t"]) if paused.is_file() and (root / STATE).is_file() else None
+    since = float(json.loads(paused.read_text())["t"]) if paused.is_file() and live_state(root) else None
     if since is not None:
         print(f"  paused since {time.strftime('%Y-%m-%d %H:%M:%S', time.localtime(since))}: "
               f"python benchmarks/campaign.py continue resumes it")

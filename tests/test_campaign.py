@@ -154,12 +154,24 @@ def _proc_state(pid: int) -> str:
     return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
 
 
+def fake(marker: str, on_term_exit: bool = False) -> subprocess.Popen:
+    """A process whose command line holds `marker` (what the campaign checks before it signals a
+    pid), up when this returns; with on_term_exit it exits 0 on SIGTERM, as a training job does."""
+    code = "import signal, sys, time\n"
+    if on_term_exit:
+        code += "signal.signal(signal.SIGTERM, lambda *a: sys.exit(0))\n"
+    proc = subprocess.Popen([sys.executable, "-c", code + "print('up', flush=True)\ntime.sleep(60)", marker],
+                            stdout=subprocess.PIPE)
+    assert proc.stdout is not None and proc.stdout.readline() == b"up\n"  # exec'd: its own command line
+    return proc
+
+
 def test_pause_stops_the_jobs_and_their_pauses_come_off_the_ledger_wall(tmp_path: Path) -> None:
     cp = load_benchmark("campaign")
     root = tmp_path / "runs"
     run_dir = root / "cartpole_swingup" / "rad" / "default" / "32-true" / "seed_1"
     run_dir.mkdir(parents=True)
-    procs = [subprocess.Popen(["sleep", "60"]) for _ in range(2)]  # the campaign and its job
+    procs = [fake("campaign.py"), fake("s2r_lightning.train")]  # the campaign and its job
     try:
         (root / "campaign.json").write_text(json.dumps({"pid": procs[0].pid, "jobs": {"cartpole_swingup/rad/default/seed_1": procs[1].pid}}))
         cp.signal_campaign(root, signal.SIGSTOP)  # a state without run_dirs: the job's one run directory
@@ -174,6 +186,7 @@ def test_pause_stops_the_jobs_and_their_pauses_come_off_the_ledger_wall(tmp_path
     finally:
         for p in procs:
             p.kill()
+            p.wait()
     first = cp.paused_seconds(run_dir)
     assert 0.3 <= first < 120  # the pause, status call included
     (run_dir.parent / "seed_1.pauses").write_text((run_dir.parent / "seed_1.pauses").read_text() + "100.0 160.0\n")
@@ -194,32 +207,106 @@ def test_one_campaign_per_root_and_a_dead_ones_stopped_job_is_let_go(tmp_path: P
     cp = load_benchmark("campaign")
     root = tmp_path / "runs"
     root.mkdir()
-    other = subprocess.Popen([sys.executable, "-c", "import time; print('up', flush=True); time.sleep(60)", "campaign.py"],
-                             stdout=subprocess.PIPE)
+    other = fake("campaign.py")
     try:
-        assert other.stdout is not None and other.stdout.readline() == b"up\n"  # exec'd: its own command line
         (root / "campaign.json").write_text(json.dumps({"pid": other.pid, "jobs": {}}))
         with pytest.raises(cp.PlanError, match=rf"^a campaign is already running under --root=.* \(pid {other.pid}\); allowed: one campaign per root"):
             cp.Campaign([], root, tmp_path / "results", 1, False).run(working_tree=True)
     finally:
         other.kill()
         other.wait()
-    # the campaign died (kill -9) while paused: its job got SIGTERM, which waits while it is stopped
-    job = subprocess.Popen([sys.executable, "-c", "import signal, sys, time\n"
-                            "signal.signal(signal.SIGTERM, lambda *a: sys.exit(0))\nprint('up', flush=True)\ntime.sleep(60)",
-                            "s2r_lightning.train"], stdout=subprocess.PIPE)
+    # the campaign is paused, then dies (kill -9): its job gets SIGTERM, which waits while it is stopped
+    other, job = fake("campaign.py"), fake("s2r_lightning.train", on_term_exit=True)
     try:
-        assert job.stdout is not None and job.stdout.readline() == b"up\n"
         run_dir = root / "cartpole_swingup" / "rad" / "default" / "32-true" / "seed_1"
         run_dir.mkdir(parents=True)
         (root / "campaign.json").write_text(json.dumps({"pid": other.pid, "jobs": {"cartpole_swingup/rad/default/seed_1": job.pid},
                                                         "run_dirs": {"cartpole_swingup/rad/default/seed_1": str(run_dir)}}))
         cp.signal_campaign(root, signal.SIGSTOP)
+        other.kill()
+        other.wait()
         job.send_signal(signal.SIGTERM)  # what its dying parent sends
         time.sleep(0.2)
         assert _proc_state(job.pid) == "T"
+        shown = subprocess.run(campaign("status", "--root", str(root)), capture_output=True, text=True, timeout=120)
+        assert "paused since" not in shown.stdout  # a dead campaign is not "paused"
         cp.Campaign([], root, tmp_path / "results", 1, False)._claim_root()
         assert job.wait(timeout=10) == 0  # continued, it handled its SIGTERM and left
         assert cp.paused_seconds(run_dir) >= 0.2 and not (root / cp.PAUSED).exists()
     finally:
         job.kill()
+        job.wait()
+
+
+def test_pause_refuses_a_dead_campaign_and_never_signals_a_reused_pid(tmp_path: Path) -> None:
+    cp = load_benchmark("campaign")
+    root = tmp_path / "runs"
+    root.mkdir()
+    stranger = subprocess.Popen(["sleep", "60"])  # a process that took over the dead job's pid
+    dead = subprocess.Popen(["true"])
+    dead.wait()
+    try:
+        (root / "campaign.json").write_text(json.dumps({"pid": dead.pid, "jobs": {"a/b/default/seed_1": stranger.pid}}))
+        with pytest.raises(cp.PlanError, match=rf"^no campaign is running under --root=.*left from one that died, pid {dead.pid}"):
+            cp.signal_campaign(root, signal.SIGSTOP)
+        assert not (root / cp.PAUSED).exists()
+        live = fake("campaign.py")
+        try:
+            (root / "campaign.json").write_text(json.dumps({"pid": live.pid, "jobs": {"a/b/default/seed_1": stranger.pid}}))
+            assert cp.signal_campaign(root, signal.SIGSTOP)["signalled"] == [live.pid]
+            time.sleep(0.05)
+            assert _proc_state(stranger.pid) != "T" and _proc_state(live.pid) == "T"
+            assert cp.signal_campaign(root, signal.SIGCONT)["signalled"] == [live.pid]
+        finally:
+            live.kill()
+            live.wait()
+    finally:
+        stranger.kill()
+        stranger.wait()
+
+
+def finished_run(run_dir: Path) -> None:
+    """A run directory whose training reached its budget (240 env steps, action repeat 8)."""
+    run_dir.mkdir(parents=True)
+    (run_dir / "config.yaml").write_text("steps: 240\ntask:\n  action_repeat: 8\n")
+    (run_dir / "eval.csv").write_text("env_step,updates,episodes,return_mean\n240,20,1,12.5\n")
+    (run_dir / "metrics.csv").write_text("env_step,perf/elapsed_s,train/episode_return\n240,300.0,3.0\n")
+    (run_dir.parent / f"{run_dir.name}.commits").write_text("abc\n")
+
+
+def test_a_failed_generalisation_leaves_the_job_unrecorded(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    cp = load_benchmark("campaign")
+    root, results = tmp_path / "runs", tmp_path / "results"
+    job = cp.Job(ledger.Key("cartpole_swingup", "rad", 1, "default", ""), 240, "32-true", [], 80, 1, 80, ["image"])
+    job.run_dir = root / "cartpole_swingup" / "rad" / "default" / "32-true" / "seed_1"
+    finished_run(job.run_dir)
+    job.info = {"command": ["python", "train"], "precision": "32-true"}
+    job.proc = subprocess.Popen(["true"])
+    job.proc.wait()
+    c = cp.Campaign([job], root, results, 1, False)
+    monkeypatch.setattr(c, "_generalise", lambda j: ({}, ["image"]))
+    c._finish(job)
+    assert job.state == "failed" and ledger.entries(results) == []
+
+
+def test_the_stop_after_deadline_ends_a_generalisation_in_progress(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    cp = load_benchmark("campaign")
+    root = tmp_path / "runs"
+    job = cp.Job(ledger.Key("cartpole_swingup", "rad", 1, "default", ""), 240, "32-true", [], 80, 1, 80, ["image"])
+    job.run_dir = root / "cartpole_swingup" / "rad" / "default" / "32-true" / "seed_1"
+    finished_run(job.run_dir)
+    real = subprocess.Popen
+    started: list[subprocess.Popen] = []
+
+    def slow_evaluation(cmd: list[str], **kw: object) -> subprocess.Popen:
+        assert "s2r_lightning.evaluate" in cmd
+        started.append(real([sys.executable, "-c", "import time; time.sleep(60)"], **kw))  # type: ignore[call-overload]
+        return started[-1]
+
+    monkeypatch.setattr(cp.subprocess, "Popen", slow_evaluation)
+    c = cp.Campaign([job], root, tmp_path / "results", 1, False, stop_after_s=0.5)
+    t0 = time.monotonic()
+    assert c._generalise(job) is None  # stopped: the job is finished again on resume
+    assert c.stopping and time.monotonic() - t0 < 30 and started[0].poll() is not None
+    state = json.loads((root / cp.STATE).read_text())
+    assert state["evaluating"] == {} and state["run_dirs"] == {}  # not training, not evaluating
