@@ -126,3 +126,38 @@ def test_generalisation_table_from_the_entries(tmp_path: Path) -> None:
     assert lines[2:] == ["| cartpole_swingup | rad | image | 400 ± 100 (s1: 300, s2: 500) | 150 ± 50 (s1: 200, s2: 100) "
                          "| 390 ± 100 (s1: 290, s2: 490) |"]
     assert generalisation_lines([r for r in runs if r.agent == "s2r"]) == []
+
+
+def test_pairing_takes_rad_s_run_in_the_agent_s_precision(tmp_path: Path) -> None:
+    entry(tmp_path, "rad", 1, [0, 100, 558])
+    entry(tmp_path, "rad", 1, [0, 100, 502], precision="bf16-mixed", date="2026-11-01")
+    entry(tmp_path, "rad", 2, [0, 100, 300])
+    entry(tmp_path, "s2r", 1, [0, 100, 658], precision="bf16-mixed")
+    entry(tmp_path, "s2r", 2, [0, 100, 400])
+    summary = summarise(scan(tmp_path), [100000], reps=200)
+    assert summary["cartpole_swingup/rad/default"]["columns"]["100000"]["values"] == {1: 558.0, 2: 300.0}
+    vs = summary["cartpole_swingup/s2r/default"]["columns"]["100000"]["vs_rad"]
+    assert vs["seeds"] == [1, 2] and vs["mean"] == pytest.approx(((658 - 502) + (400 - 300)) / 2)
+
+
+def test_a_seed_counts_in_a_column_with_whichever_of_its_runs_reached_it(tmp_path: Path) -> None:
+    entry(tmp_path, "rad", 1, [0, 100])  # 32-true, stopped at 50k
+    entry(tmp_path, "rad", 1, [0, 90, 250], precision="bf16-mixed")
+    entry(tmp_path, "rad", 2, [0, 100, 300])
+    entry(tmp_path, "rad", 3, [0, 100, 350])
+    col = summarise(scan(tmp_path), [50000, 100000], reps=200)["cartpole_swingup/rad/default"]["columns"]
+    assert col["50000"]["values"] == {1: 100.0, 2: 100.0, 3: 100.0} and col["50000"]["precision"][1] == "32-true"
+    assert col["100000"]["values"] == {1: 250.0, 2: 300.0, 3: 350.0} and col["100000"]["precision"][1] == "bf16-mixed"
+    assert col["100000"]["not_reached"] == []
+
+
+def test_episodes_per_evaluation_in_words() -> None:
+    from s2r_lightning.report import RunRecord, episodes_text
+
+    def rec(n: int | None) -> RunRecord:
+        return RunRecord(Path("x"), "t", "a", "default", 1, 1, {}, episodes=n)
+
+    assert episodes_text([rec(10), rec(10)]) == "10 episodes per evaluation"
+    assert episodes_text([rec(10), rec(5)]) == "5 or 10 episodes per evaluation (each run's in its eval.csv)"
+    assert episodes_text([rec(10), rec(None)]) == "10 episodes per evaluation where recorded"
+    assert episodes_text([rec(None)]) == "episodes per evaluation not recorded"

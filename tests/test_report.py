@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from s2r_lightning.report import published, published_score, report
+from s2r_lightning.report import published, published_score, report, scan
 
 
 def fake_run(root: Path, task: str, agent: str, seed: int, curve: dict[int, float], setting: str = "default",
@@ -80,3 +80,14 @@ def test_cli_and_empty_dir(tmp_path: Path) -> None:
     proc = subprocess.run([sys.executable, "-m", "s2r_lightning.report", str(tmp_path / "empty")],
                           capture_output=True, text=True, timeout=300)
     assert proc.returncode != 0 and "no run directories" in proc.stderr
+
+
+def test_a_run_under_an_agent_plus_variant_folder_is_its_own_group(tmp_path: Path) -> None:
+    plain = fake_run(tmp_path, "cartpole_swingup", "s2r", 1, {0: 1.0, 100000: 600.0})
+    other = fake_run(tmp_path / "tmp", "cartpole_swingup", "s2r", 1, {0: 1.0, 100000: 700.0})
+    variant = tmp_path / "cartpole_swingup" / "s2r+shared_crop" / "default" / "32-true" / "seed_1"
+    variant.parent.mkdir(parents=True)
+    other.rename(variant)
+    runs = {r.path: r.group for r in scan(tmp_path)}
+    assert runs == {plain: ("cartpole_swingup", "s2r", "default"),
+                    variant: ("cartpole_swingup", "s2r+shared_crop", "default")}

@@ -18,8 +18,10 @@ results-ledger entry (a folder holding run.json: s2r_lightning.ledger), groups t
 - per group and column: the values per seed (with each run's precision), the IQM over seeds with
   a 95 % bootstrap CI (rliable), and, for every agent with a `rad` group on the same task and
   setting, the paired-by-seed difference (agent minus RAD: mean +- s.e. of the per-seed
-  differences, and in how many seeds the agent is ahead). A seed with runs in several
-  precisions counts once: the group's most common precision is taken;
+  differences, and in how many seeds the agent is ahead; RAD's run of a seed in the agent's
+  precision where it has one). A seed with runs in several precisions counts once per column:
+  the group's most common precision is taken among its runs that reached the column. A run
+  directory under a folder named `<agent>+<variant>` (the campaign's layout) is in that group;
 - with at least two tasks: aggregate scores per column with rliable (IQM of returns / 1000 with
   95 % stratified-bootstrap confidence intervals; agents need runs on every task, the first
   min-over-tasks seeds are used) and performance profiles (`profiles_<column>.png`).
@@ -59,6 +61,7 @@ class RunRecord:
     date: str = ""
     meta: dict[str, Any] = field(default_factory=dict)  # a ledger entry's run.json
     generalisation: dict[str, dict[str, Any]] = field(default_factory=dict)  # setting -> final checkpoint's result
+    episodes: int | None = None  # episodes per evaluation (None: not recorded)
 
     @property
     def group(self) -> tuple[str, str, str]:
@@ -98,27 +101,35 @@ def scan(root: Path) -> list[RunRecord]:
             continue
         cfg = OmegaConf.load(config)
         repeat = cfg.task.get("action_repeat") or 1
-        runs.append(RunRecord(d, str(cfg.task.name), str(cfg.agent.name), str(cfg.setting.name), int(cfg.seed),
+        agent = str(cfg.agent.name)
+        # a folder named <agent>+<variant> above the run (the campaign's layout) is its group
+        label = next((part for part in reversed(d.relative_to(root).parts) if part.startswith(agent + "+")), agent)
+        episodes = OmegaConf.select(cfg, "eval.episodes", default=None)
+        runs.append(RunRecord(d, str(cfg.task.name), label, str(cfg.setting.name), int(cfg.seed),
                               int(repeat), read_curve(d / "metrics.csv"),
-                              precision=str(OmegaConf.select(cfg, "trainer.precision", default="?"))))
+                              precision=str(OmegaConf.select(cfg, "trainer.precision", default="?")),
+                              episodes=int(episodes) if episodes is not None else None))
     for e in ledger.entries(root):
         m = e.meta
         evals = {float(r["env_step"]): float(r["return_mean"]) for r in e.evals if r.get("return_mean")}
+        counts = {int(float(r["n_episodes"])) for r in e.evals if r.get("n_episodes")}
         runs.append(RunRecord(e.path, m["task"], e.key.label, m.get("setting", "default"), int(m["seed"]),
                               int(m.get("action_repeat", 1)), dict(sorted(evals.items())),
                               precision=str(m.get("precision", "?")), source=str(m.get("source", "run")),
-                              date=str(m.get("date", "")), meta=m, generalisation=e.generalisation))
+                              date=str(m.get("date", "")), meta=m, generalisation=e.generalisation,
+                              episodes=max(counts) if len(counts) == 1 else None))
     return sorted(runs, key=lambda r: (r.group, r.seed, str(r.path)))
 
 
-def one_per_seed(members: list[RunRecord]) -> list[RunRecord]:
+def one_per_seed(members: list[RunRecord], among: list[RunRecord] | None = None) -> list[RunRecord]:
     """One run per seed: where a seed has runs in several precisions, the group's most common
-    precision wins (then the newest date), so every seed counts once."""
+    precision wins (then the newest date), so every seed counts once. `among`: choose from these
+    runs only (those that reached a column), the precisions still counted over all members."""
     counts: dict[str, int] = {}
     for r in members:
         counts[r.precision] = counts.get(r.precision, 0) + 1
     best: dict[int, RunRecord] = {}
-    for r in members:
+    for r in members if among is None else among:
         cur = best.get(r.seed)
         if cur is None or (counts[r.precision], r.date) > (counts[cur.precision], cur.date):
             best[r.seed] = r
@@ -141,6 +152,17 @@ def iqm_ci(values: list[float], reps: int = 2000, seed: int = 0) -> tuple[float,
         point, ci = rly.get_interval_estimates(scores, lambda x: np.array([metrics.aggregate_iqm(x)]), reps=reps,
                                                random_state=np.random.RandomState(seed))
     return float(point["g"][0]), float(ci["g"][0][0]), float(ci["g"][1][0])
+
+
+def by_precision(runs: list[RunRecord], step: int) -> dict[int, dict[str, float]]:
+    """{seed: {precision: evaluation at `step`}} of the runs that reached it (the newest run where a
+    seed has two in one precision)."""
+    out: dict[int, dict[str, float]] = {}
+    for r in sorted(runs, key=lambda r: r.date):
+        v = r.at(step)
+        if v is not None:
+            out.setdefault(r.seed, {})[r.precision] = v
+    return out
 
 
 def paired(vals: dict[int, float], base: dict[int, float]) -> dict[str, Any] | None:
@@ -176,15 +198,16 @@ def summarise(runs: list[RunRecord], columns: list[int], reps: int = 2000) -> di
     out: dict[str, Any] = {}
     for group in sorted({r.group for r in runs}):
         task, agent, setting = group
-        members = one_per_seed([r for r in runs if r.group == group])
+        group_runs = [r for r in runs if r.group == group]
         entry: dict[str, Any] = {"task": task, "agent": agent, "setting": setting, "columns": {},
-                                 "sources": sorted({r.source for r in members})}
+                                 "sources": sorted({r.source for r in one_per_seed(group_runs)})}
         for c in columns:
-            hits = [(r, v) for r in members if (v := r.at(c)) is not None]
-            vals = {r.seed: v for r, v in hits}
-            short = [f"{r.path} (at {int(r.reached)})" for r in members if r.at(c) is None]
+            # per column: a seed counts with a run that reached it, whichever of its runs that is
+            hits = [(r, r.at(c)) for r in one_per_seed(group_runs, among=[r for r in group_runs if r.at(c) is not None])]
+            vals = {r.seed: float(v) for r, v in hits if v is not None}
+            short = [f"{r.path} (at {int(r.reached)})" for r in one_per_seed(group_runs) if r.seed not in vals]
             col: dict[str, Any] = {"values": vals, "precision": {r.seed: r.precision for r, _ in hits}, "n": len(vals),
-                                   "not_reached": short}
+                                   "not_reached": short, "by_precision": by_precision(group_runs, c)}
             if vals:
                 col["mean"], col["se"] = mean_se(list(vals.values()))
                 col["iqm"], col["iqm_lo"], col["iqm_hi"] = iqm_ci(list(vals.values()), reps=reps)
@@ -195,7 +218,13 @@ def summarise(runs: list[RunRecord], columns: list[int], reps: int = 2000) -> di
     for e in out.values():  # paired by seed against RAD of the same task and setting
         base = out.get(f"{e['task']}/rad/{e['setting']}")
         for c, col in e["columns"].items():
-            col["vs_rad"] = None if base is None or e["agent"] == "rad" else paired(col["values"], base["columns"][c]["values"])
+            if base is None or e["agent"] == "rad":
+                col["vs_rad"] = None
+                continue
+            # RAD's run of the seed in the agent's precision where there is one, else its counted run
+            rad = base["columns"][c]
+            partner = {s: rad["by_precision"].get(s, {}).get(col["precision"].get(s, ""), v) for s, v in rad["values"].items()}
+            col["vs_rad"] = paired(col["values"], partner)
     return out
 
 
@@ -480,15 +509,27 @@ def aggregate(runs: list[RunRecord], columns: list[int], out: Path, reps: int = 
     return result
 
 
+def episodes_text(runs: list[RunRecord]) -> str:
+    """How many episodes each evaluation of these runs played, in words."""
+    counts = {r.episodes for r in runs}
+    known = sorted(c for c in counts if c is not None)
+    if not known:
+        return "episodes per evaluation not recorded"
+    text = f"{known[0]} episodes per evaluation" if len(known) == 1 else \
+        f"{' or '.join(map(str, known))} episodes per evaluation (each run's in its eval.csv)"
+    return text + (" where recorded" if None in counts else "")
+
+
 def docs_lines(root: Path, runs: list[RunRecord], summary: dict[str, Any], columns: list[int], pngs: list[Path],
                docs: Path) -> list[str]:
     """The generated block of the docs: one table per column, the curves and the runs."""
     import os
 
     lines = [f"Generated by `make results` (the report over the ledger `{root}`, {len(runs)} runs). Deterministic "
-             "evaluation return, 10 episodes per evaluation; per seed: f = 32-true, b = bf16-mixed; IQM: "
+             f"evaluation return, {episodes_text(runs)}; per seed: f = 32-true, b = bf16-mixed; IQM: "
              "interquartile mean over seeds with a 95 % percentile-bootstrap CI (rliable); paired: the agent "
-             "minus RAD over the seeds both have, mean ± s.e. of the differences (seeds where the agent is ahead). "
+             "minus RAD over the seeds both have (RAD's run in the agent's precision where it has one), mean ± s.e. "
+             "of the differences (seeds where the agent is ahead). "
              f"Published: the S2R paper's Table 1 (mean ± std, 10 seeds). {published()['step_unit']}", ""]
     for c in columns:
         lines += [f"**At {c // 1000}k env steps**", "", *table_lines(summary, [c], short=False), ""]
@@ -519,7 +560,7 @@ def report(root: Path, out: Path, columns: list[int], reps: int = 2000, docs: Pa
     pngs = write_curves(counted, out, columns)
     agg = aggregate(counted, columns, out, reps=reps)
     lines = [f"# Report: {len(runs)} runs under {root}", "",
-             "Deterministic evaluation return (10 episodes unless the runs said otherwise); ours: mean ± s.e. over "
+             f"Deterministic evaluation return ({episodes_text(runs)}); ours: mean ± s.e. over "
              "seeds (n seeds); published: the S2R paper's Table 1, mean ± std over 10 seeds.", "",
              f"Step unit of the published columns: {published()['step_unit']}", "",
              *table_lines(summary, columns), ""]  # fmt: skip
