@@ -383,7 +383,8 @@ class Campaign:
             dest = ledger.record(job.run_dir, self.results, job.key, command=job.info["command"][1:],
                                  overrides=job.overrides, repo=REPO, precision=job.info["precision"],
                                  paused_s=paused_seconds(job.run_dir), generalisation=generalisation,
-                                 extra={"git_commit": commits[-1], "git_commits": list(dict.fromkeys(commits))})
+                                 extra={"git_commit": commits[-1], "git_commits": list(dict.fromkeys(commits)),
+                                        "jobs_at_a_time": self.slots})  # the cores were shared this many ways
             job.state = "finished"
             final = ledger.entries(dest)[0].meta["final_return"]
             print(f"[done] {job.name}: {final:.1f} at {job.reached} env steps ({minutes:.1f} min) -> {dest}", flush=True)

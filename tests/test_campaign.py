@@ -108,6 +108,7 @@ def test_kill_9_resumes_and_the_ledger_gets_every_job(tmp_path: Path) -> None:
         assert m["source"] == "run" and m["env_steps"] == 240 and m["precision"] == "32-true"
         assert m["machine"]["cpu"]["model"] and m["machine"]["torch"]
         assert m["wall_s"] > 0 and m["env_steps_per_s"] > 0 and "trainer.threads=auto" in m["command"]
+        assert m["jobs_at_a_time"] == 1
         assert (e.path / "eval.csv").read_text() == (root / e.path.relative_to(results) / "eval.csv").read_text()
         assert (e.path / "train.csv").read_text().startswith("env_step,return")
     wide = next(e for e in entries if e.key.variant == "wide")
