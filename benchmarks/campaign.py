@@ -452,6 +452,7 @@ class Campaign:
     def run(self, working_tree: bool = False) -> None:
         self.root.mkdir(parents=True, exist_ok=True)
         self._claim_root()
+        self._write_state()  # the root is ours from now on: a second start is refused
         (self.root / PAUSED).unlink(missing_ok=True)  # a pause of a campaign that died with no job left
         if working_tree:
             dirty = subprocess.run(["git", "-C", str(REPO), "status", "--porcelain", "--", "src", "callbacks", "conf"],
@@ -692,8 +693,9 @@ def main(argv: list[str] | None = None) -> int:
         results = a.results or DEFAULT_RESULTS
         if a.quick:
             base = REPO / "runs" / "campaign_quick"
-            shutil.rmtree(base, ignore_errors=True)
             root, results = base / "runs", base / "results"
+            if a.action == "run" and live_state(root) is None:  # a fresh check; a live one refuses below
+                shutil.rmtree(base, ignore_errors=True)
             jobs = jobs[:2]
             for j in jobs:
                 j.steps, j.eval_every, j.eval_episodes, j.checkpoint_every = QUICK_STEPS, QUICK_STEPS, 1, 400
