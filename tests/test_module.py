@@ -341,3 +341,19 @@ def test_s2r_targets_come_from_the_critics_target_encoder() -> None:
     mutant_loss, mutant_nll = by_hand(seen["online"])
     assert abs(float(mutant_nll) - float(joint_nll)) > 1e-3
     assert abs(float(mutant_loss) - float(loss)) > 1e-3
+
+
+def test_restored_metric_sums_join_the_module_on_its_device_at_train_start() -> None:
+    # a resume restores the partial sums on the CPU before Lightning moves the module to its GPU;
+    # here the module's device is the meta device (data-free), its losses' device on a GPU
+    m = make_module()
+    state = {"sums": {"train/critic_loss": torch.tensor(2.0)}, "counts": {"train/critic_loss": 1},
+             "first_bad": {"critic_loss": torch.tensor(-1)}}
+    m.on_load_checkpoint({"metric_sums": state})
+    m._device = torch.device("meta")
+    m.on_train_start()
+    m.metrics.add({"train/actor_loss": torch.ones((), device="meta")})
+    m.metrics.watch("actor_loss", torch.ones((), device="meta"), env_step=8)
+    st = m.metrics.state_dict()
+    devices = {t.device.type for t in [*st["sums"].values(), *st["first_bad"].values()]}
+    assert devices == {"meta"}  # one device: flush stacks them

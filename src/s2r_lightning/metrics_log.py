@@ -76,6 +76,12 @@ class MetricAccumulator:
     def state_dict(self) -> dict[str, object]:
         return {"sums": dict(self._sums), "counts": dict(self._counts), "first_bad": dict(self._first_bad)}
 
+    def to(self, device: torch.device | str) -> None:
+        """Move the partial sums and the non-finite watch to `device`. A resume restores them
+        before Lightning moves the module to its GPU, where they must live for `flush`'s stack."""
+        self._sums = {k: v.to(device) for k, v in self._sums.items()}
+        self._first_bad = {k: v.to(device) for k, v in self._first_bad.items()}
+
     def load_state_dict(self, state: dict[str, object], device: torch.device) -> None:
         self._sums = {k: v.to(device) for k, v in state["sums"].items()}  # type: ignore[union-attr]
         self._counts = dict(state["counts"])  # type: ignore[arg-type]

@@ -429,6 +429,9 @@ class SACModule(L.LightningModule):
     # ----------------------------------------------------------------------------- logging
     def on_train_start(self) -> None:
         self.clock.start_segment()
+        # A checkpoint is restored before the module moves to its device: the restored partial
+        # sums are on the CPU, the losses that join them on self.device.
+        self.metrics.to(self.device)
         # After Lightning restored the optimisers: a checkpoint written in another layout (NHWC
         # with bf16-mixed, NCHW in fp32: `precision=auto` resumed on another machine) left Adam
         # state strided unlike its parameters.
