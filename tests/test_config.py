@@ -101,6 +101,8 @@ def test_task_defaults_follow_the_reference() -> None:
         (["trainer.precision=16-mixed"], "trainer.precision"),
         (["trainer.channels_last=maybe"], "trainer.channels_last"),
         (["trainer.compile=fast"], "trainer.compile"),
+        (["trainer.strategy=ddp_spawn"], "trainer.strategy"),
+        (["trainer.strategy=fsdp"], "trainer.strategy"),
         (["trainer.compile=false"], "trainer.compile"),  # the mode is a word: off, not false
         (["task=cheetah_run", "task.actor_lr=-1"], "task.actor_lr"),
         (["agent=curl", "agent.augment=identity"], "agent.augment"),

@@ -2,7 +2,7 @@
 accelerator: auto            # auto | cpu | gpu
 devices: 1                   # processes / GPUs per node; >1 with strategy=ddp: one env + buffer per rank
 num_nodes: 1                 # nodes (SLURM / torchrun cluster environments)
-strategy: auto               # auto | ddp | ddp_spawn
+strategy: auto               # auto | ddp (auto with devices > 1 or num_nodes > 1: ddp)
 # 32-true | bf16-mixed | auto. bf16-mixed = the ENCODERS' convs and fc in bf16 (fp32 master weights,
 # Adam state, EMA targets, log_alpha, LayerNorm, Q / actor / S2R MLPs, TD targets, every loss and
 # the MCEB KL / log-likelihoods stay fp32: they gain little from bf16 and the TD target moved ~3.5 %

@@ -354,6 +354,9 @@ def validate(cfg: DictConfig) -> None:
             _check_media_dir(f"setting.background.{k}", get(cfg, f"setting.background.{k}"), exts)
     check(cfg, "trainer.devices", lambda v: v == "auto" or int_at_least(1)(v), "auto or an integer >= 1")
     check(cfg, "trainer.num_nodes", int_at_least(1), "an integer >= 1")
+    # ddp_spawn and the rest: DDP without the unused-parameter search the partial backward passes
+    # need, and a spawn would pickle the datamodule's open env
+    check(cfg, "trainer.strategy", choice("auto", "ddp"), "auto, ddp (several devices: DDP)")
     check(cfg, "trainer.precision", choice("32-true", "bf16-mixed", "auto"), "32-true, bf16-mixed, auto")
     check(cfg, "trainer.channels_last", lambda v: v is None or isinstance(v, bool), "null, true, false")
     check(cfg, "trainer.compile", choice("off", "encoder", "update"), "off, encoder, update")
