@@ -357,3 +357,21 @@ def test_restored_metric_sums_join_the_module_on_its_device_at_train_start() -> 
     st = m.metrics.state_dict()
     devices = {t.device.type for t in [*st["sums"].values(), *st["first_bad"].values()]}
     assert devices == {"meta"}  # one device: flush stacks them
+
+
+def test_a_resume_with_another_number_of_ranks_is_refused() -> None:
+    from types import SimpleNamespace
+
+    from s2r_lightning.errors import ConfigError
+
+    m = make_module()
+    saved = {"counters": {"env_steps": 800, "policy_steps": 100, "updates": 50, "episodes": 1, "world_size": 2}}
+    m._trainer = SimpleNamespace(world_size=1)  # type: ignore[assignment]
+    with pytest.raises(ConfigError, match=r"^resume: the checkpoint was written by 2 process\(es\) and this run has 1; allowed"):
+        m.on_load_checkpoint(saved)
+    assert m.counters.env_steps == 0  # nothing restored
+    m._trainer = SimpleNamespace(world_size=2)  # type: ignore[assignment]
+    m.on_load_checkpoint(saved)
+    assert m.counters.env_steps == 800
+    m._trainer = None
+    m.on_load_checkpoint(saved)  # no trainer (evaluate, export): read as it is

@@ -22,6 +22,7 @@ from s2r_lightning.clock import TrainClock
 from s2r_lightning.counters import Counters
 from s2r_lightning.data.augment import eval_transform, make_views
 from s2r_lightning.data.replay import ReplayBatch
+from s2r_lightning.errors import ConfigError
 from s2r_lightning.hyper import SACHyper
 from s2r_lightning.losses.base import AuxBatch, AuxLoss
 from s2r_lightning.losses.sac import actor_loss, alpha_loss, critic_loss, soft_td_target
@@ -474,6 +475,14 @@ class SACModule(L.LightningModule):
 
     def on_load_checkpoint(self, checkpoint: dict[str, Any]) -> None:
         if "counters" in checkpoint:
+            saved = int(checkpoint["counters"].get("world_size", 1))
+            if self._trainer is not None and self._trainer.world_size != saved:
+                # the counters, the replay and the env of each rank are per rank: another number of
+                # ranks would count the budget wrong and drop (or lack) ranks' states
+                raise ConfigError(
+                    f"resume: the checkpoint was written by {saved} process(es) and this run has "
+                    f"{self._trainer.world_size}; allowed: trainer.devices x trainer.num_nodes giving {saved}"
+                )
             self.counters.load_state_dict(checkpoint["counters"])
         if "metric_sums" in checkpoint:
             self.metrics.load_state_dict(checkpoint["metric_sums"], self.device)
