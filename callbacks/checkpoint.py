@@ -75,7 +75,8 @@ def save_atomic(obj: Any, path: Path, *, last_good: Path | None = None) -> None:
 
 
 class RunDirCheckpointIO(TorchCheckpointIO):
-    """Lightning's checkpoint writer, replaced: `save_atomic` straight into the target directory."""
+    """Lightning's checkpoint writer, replaced: `save_atomic` straight into the target directory;
+    and its reader, onto the CPU."""
 
     def __init__(self, last_good: Path | None = None) -> None:
         super().__init__()
@@ -83,6 +84,13 @@ class RunDirCheckpointIO(TorchCheckpointIO):
 
     def save_checkpoint(self, checkpoint: dict[str, Any], path: Any, storage_options: Any | None = None) -> None:
         save_atomic(checkpoint, Path(path), last_good=self.last_good)
+
+    def load_checkpoint(self, path: Any, map_location: Any = None, weights_only: bool | None = None) -> dict[str, Any]:
+        """Every tensor onto the CPU. Lightning's default keeps each on the device it was saved
+        from: under DDP every rank would put rank 0's networks and Adam state on cuda:0 (a CUDA
+        context and memory there per rank). Restoring copies parameters and the replay into the
+        module's and buffer's own tensors, and Lightning moves optimiser state to each rank's device."""
+        return super().load_checkpoint(path, map_location="cpu", weights_only=weights_only)
 
 
 def _atomic_link(src: Path, dst: Path) -> None:

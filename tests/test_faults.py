@@ -453,3 +453,24 @@ def test_the_lock_is_released_when_train_returns(tmp_path: Path) -> None:
     lock = rundir.RunDirLock(run_dir)
     lock.acquire()
     lock.release()
+
+
+def test_the_checkpoint_reader_maps_every_tensor_to_the_cpu(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    # Lightning's reader keeps each tensor on the device it was saved from (rank 0's cuda:0 for
+    # every DDP rank); ours asks torch.load for the CPU, whatever Lightning passes
+    from lightning.pytorch.plugins.io import TorchCheckpointIO
+    from s2r_lightning.callbacks.checkpoint import RunDirCheckpointIO
+
+    io = RunDirCheckpointIO()
+    path = tmp_path / "c.ckpt"
+    io.save_checkpoint({"w": torch.ones(2)}, path)
+    seen: list[object] = []
+    real = TorchCheckpointIO.load_checkpoint
+
+    def spy(self: object, p: object, map_location: object = None, weights_only: object = None) -> dict:
+        seen.append(map_location)
+        return real(self, p, map_location=map_location, weights_only=weights_only)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(TorchCheckpointIO, "load_checkpoint", spy)
+    loaded = io.load_checkpoint(path, map_location=lambda storage, loc: storage)
+    assert seen == ["cpu"] and loaded["w"].device.type == "cpu" and loaded["w"].tolist() == [1.0, 1.0]
