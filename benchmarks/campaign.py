@@ -49,7 +49,8 @@ measurements and test runs beside it); each pause is appended to `<run_dir>.paus
 running jobs' run directories and subtracted from their ledger wall time (`wall_s`,
 `env_steps_per_s`; the pauses in `paused_s`). `status` lists every job: done, running, partial
 (started, not running) or pending; for a started one the env step it reached, its last
-evaluation, its rate over its last evaluation interval and the hours left at that rate.
+evaluation, its rate over its last 10k env steps of learning (the median over its log rows:
+pauses and evaluations do not count) and the hours of training left at that rate.
 
 `--quick`: the pipeline check (about two minutes on 2 cores): the plan's first two jobs with 800
 env steps in episodes of 400, 50 random policy steps and one-episode evaluations, into a
@@ -66,6 +67,7 @@ import json
 import os
 import shutil
 import signal
+import statistics
 import subprocess
 import sys
 import time
@@ -519,22 +521,21 @@ PACE_WINDOW = 10_000
 
 
 def pace(run_dir: Path, budget: int) -> dict[str, Any]:
-    """The run's last evaluation; its training rate over its last PACE_WINDOW env steps of
-    learning (updates > 0: the random-action warm-up runs several times faster), evaluations
-    included and wall time as the run counts it (pauses included); the hours to `budget` env steps
-    at that rate."""
+    """The run's last evaluation; its training rate, the median of its log rows' env steps per
+    second over its last PACE_WINDOW env steps of learning (updates > 0: the random-action
+    warm-up runs several times faster; the median leaves out the rows that span a pause or an
+    evaluation); the hours to `budget` env steps at that rate (evaluations not included)."""
     out: dict[str, Any] = {}
     evals = ledger.eval_rows(run_dir / "eval.csv")
     if evals:
         out["last_eval"] = {"env_step": int(float(evals[-1]["env_step"])),
                             "return": round(float(evals[-1]["return_mean"]), 1)}
-    rows = [(float(r["env_step"]), float(r["perf/elapsed_s"])) for r in ledger.csv_rows(run_dir / "metrics.csv")
-            if r.get("perf/elapsed_s") and r.get("env_step") and float(r.get("updates") or 0) > 0]
-    if len(rows) >= 2:
-        last_step, last_s = rows[-1]
-        first_step, first_s = next(r for r in rows if r[0] >= last_step - PACE_WINDOW)
-        if last_step > first_step and last_s > first_s:
-            rate = (last_step - first_step) / (last_s - first_s)
+    rows = [(float(r["env_step"]), float(r["perf/env_steps_per_s"])) for r in ledger.csv_rows(run_dir / "metrics.csv")
+            if r.get("perf/env_steps_per_s") and r.get("env_step") and float(r.get("updates") or 0) > 0]
+    if rows:
+        last_step = rows[-1][0]
+        rate = statistics.median(v for step, v in rows if step >= last_step - PACE_WINDOW)
+        if rate > 0:
             out["env_steps_per_s"] = round(rate, 2)
             out["hours_left"] = round(max(0, budget - progress(run_dir)) / rate / 3600, 2)
     return out

@@ -31,9 +31,12 @@ def fake_run(run_dir: Path) -> None:
         {"env_step": 20000, "updates": 1500, "return_mean": 99.5, "elapsed_s": 2560.0},
         {"env_step": 30000, "updates": 2750, "return_mean": 201.2, "elapsed_s": 4560.0},
     ])
-    rows: list[dict[str, object]] = [{"env_step": s, "perf/elapsed_s": s / 50.0} for s in range(800, 8001, 800)]
-    rows += [{"env_step": s, "updates": (s - 8000) // 8, "perf/elapsed_s": 160.0 + (s - 8000) / 5.0}
-             for s in range(8800, 30001, 400)]
+    rows: list[dict[str, object]] = [{"env_step": s, "perf/elapsed_s": s / 50.0, "perf/env_steps_per_s": 50.0}
+                                     for s in range(800, 8001, 800)]
+    rows += [{"env_step": s, "updates": (s - 8000) // 8, "perf/elapsed_s": 160.0 + (s - 8000) / 5.0,
+              "perf/env_steps_per_s": 5.0} for s in range(8800, 30001, 400)]
+    rows[-3]["perf/env_steps_per_s"] = 0.05  # a row that spans a pause
+    rows[-9]["perf/env_steps_per_s"] = 2.0  # one that spans an evaluation
     write_csv(run_dir / "metrics.csv", rows)
 
 
@@ -43,7 +46,7 @@ def job(name: str = "cartpole_swingup/s2r/default/seed_2") -> object:
     return next(j for j in jobs if j.name == name)
 
 
-def test_pace_is_the_learning_rate_not_the_warm_up(tmp_path: Path) -> None:
+def test_pace_is_the_learning_rate_not_the_warm_up_nor_a_pause(tmp_path: Path) -> None:
     run = tmp_path / "run"
     fake_run(run)
     p = camp.pace(run, 100_000)
@@ -54,7 +57,8 @@ def test_pace_is_the_learning_rate_not_the_warm_up(tmp_path: Path) -> None:
 
 def test_pace_of_a_run_in_its_warm_up_has_no_rate(tmp_path: Path) -> None:
     run = tmp_path / "run"
-    write_csv(run / "metrics.csv", [{"env_step": s, "perf/elapsed_s": s / 50.0} for s in (800, 1600)])
+    write_csv(run / "metrics.csv", [{"env_step": s, "perf/elapsed_s": s / 50.0, "perf/env_steps_per_s": 50.0}
+                                    for s in (800, 1600)])
     write_csv(run / "eval.csv", [{"env_step": 0, "updates": 0, "return_mean": 1.0, "elapsed_s": 0.0}])
     assert camp.pace(run, 100_000) == {"last_eval": {"env_step": 0, "return": 1.0}}
 
