@@ -158,7 +158,7 @@ class EnvStepCheckpoint(L.Callback):
         if trainer.world_size > 1:
             ddp.assert_ranks_in_sync(pl_module, env_step=pl_module.counters.total_env_steps)
         if trainer.global_rank > 0:
-            save_atomic(trainer.datamodule.state_dict(), rank_sidecar(path, trainer.global_rank),
+            save_atomic(trainer.datamodule.rank_state(), rank_sidecar(path, trainer.global_rank),
                         last_good=rank_sidecar(self.last_path, trainer.global_rank))
         # rank 0 writes (RunDirCheckpointIO: through path.tmp, renamed); a barrier inside
         trainer.save_checkpoint(path, weights_only=False)

@@ -109,6 +109,16 @@ class EnvDataModule(L.LightningDataModule):
     # The datamodule's state (this rank's env, buffer, sampler and RNG) is saved in and restored
     # from checkpoints; ranks > 0 keep theirs in a sidecar file (see EnvStepCheckpoint).
     def state_dict(self) -> dict[str, Any]:
+        """What Lightning puts in the checkpoint: rank 0's state. Lightning builds the checkpoint on
+        every rank and only rank 0 writes it, so ranks > 0 give nothing here (a device replay would
+        be copied to the host for nothing); their state goes to their sidecar (`rank_state`)."""
+        trainer = self.trainer
+        if trainer is not None and trainer.global_rank > 0:
+            return {}
+        return self.rank_state()
+
+    def rank_state(self) -> dict[str, Any]:
+        """This rank's env, buffer, sampler and RNG state."""
         assert self.collector is not None
         self.collector.buffer.flush()  # memmap: the bytes the checkpoint's prefix trusts are on disk
         return {
