@@ -49,8 +49,8 @@ measurements and test runs beside it); each pause is appended to `<run_dir>.paus
 running jobs' run directories and subtracted from their ledger wall time (`wall_s`,
 `env_steps_per_s`; the pauses in `paused_s`). `status` lists every job: done, running, partial
 (started, not running) or pending; for a started one the env step it reached, its last
-evaluation, its rate over its last 10k env steps of learning (the median over its log rows:
-pauses and evaluations do not count) and the hours of training left at that rate.
+evaluation, its undisturbed rate over its last 10k env steps of learning (the upper quartile of
+its log rows: rows spanning pauses and evaluations are slower) and the hours of training left.
 
 `--quick`: the pipeline check (about two minutes on 2 cores): the plan's first two jobs with 800
 env steps in episodes of 400, 50 random policy steps and one-episode evaluations, into a
@@ -521,10 +521,11 @@ PACE_WINDOW = 10_000
 
 
 def pace(run_dir: Path, budget: int) -> dict[str, Any]:
-    """The run's last evaluation; its training rate, the median of its log rows' env steps per
-    second over its last PACE_WINDOW env steps of learning (updates > 0: the random-action
-    warm-up runs several times faster; the median leaves out the rows that span a pause or an
-    evaluation); the hours to `budget` env steps at that rate (evaluations not included)."""
+    """The run's last evaluation; its undisturbed training rate, the upper quartile of its log
+    rows' env steps per second over its last PACE_WINDOW env steps of learning (updates > 0: the
+    random-action warm-up runs several times faster; a row that spans a pause or an evaluation
+    is slower, and the quartile leaves them out as long as they are under three quarters of the
+    rows); the hours to `budget` env steps at that rate (evaluations not included)."""
     out: dict[str, Any] = {}
     evals = ledger.eval_rows(run_dir / "eval.csv")
     if evals:
@@ -534,7 +535,8 @@ def pace(run_dir: Path, budget: int) -> dict[str, Any]:
             if r.get("perf/env_steps_per_s") and r.get("env_step") and float(r.get("updates") or 0) > 0]
     if rows:
         last_step = rows[-1][0]
-        rate = statistics.median(v for step, v in rows if step >= last_step - PACE_WINDOW)
+        recent = [v for step, v in rows if step >= last_step - PACE_WINDOW]
+        rate = statistics.quantiles(recent, n=4, method="inclusive")[2] if len(recent) > 1 else recent[0]
         if rate > 0:
             out["env_steps_per_s"] = round(rate, 2)
             out["hours_left"] = round(max(0, budget - progress(run_dir)) / rate / 3600, 2)

@@ -35,7 +35,8 @@ def fake_run(run_dir: Path) -> None:
                                      for s in range(800, 8001, 800)]
     rows += [{"env_step": s, "updates": (s - 8000) // 8, "perf/elapsed_s": 160.0 + (s - 8000) / 5.0,
               "perf/env_steps_per_s": 5.0} for s in range(8800, 30001, 400)]
-    rows[-3]["perf/env_steps_per_s"] = 0.05  # a row that spans a pause
+    for i in range(2, 16):  # 14 of the window's 26 rows span a pause (test runs beside the campaign)
+        rows[-i]["perf/env_steps_per_s"] = 0.1 * i
     rows[-9]["perf/env_steps_per_s"] = 2.0  # one that spans an evaluation
     write_csv(run_dir / "metrics.csv", rows)
 
