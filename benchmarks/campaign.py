@@ -47,7 +47,8 @@ shown by the report), unless the job names one.
 `pause` / `continue` send SIGSTOP / SIGCONT to the campaign and its jobs (for timing
 measurements and test runs beside it); each pause is appended to `<run_dir>.pauses` beside the
 running jobs' run directories and subtracted from their ledger wall time (`wall_s`,
-`env_steps_per_s`; the pauses in `paused_s`). `status` lists every job: done, running, partial
+`env_steps_per_s`; the pauses in `paused_s`); a resume after a kill drops the pauses that
+fell after its checkpoint, as the run's clock drops that time. `status` lists every job: done, running, partial
 (started, not running) or pending; for a started one the env step it reached, its last
 evaluation, its undisturbed rate over its last 10k env steps of learning (the upper quartile of
 its log rows: rows spanning pauses and evaluations are slower) and the hours of training left.
@@ -359,6 +360,9 @@ class Campaign:
         job.info["command"] = cmd
         env = self._env()
         how = "resume" if checkpoint_step(run_dir) else "start"
+        if how == "resume" and (lost := discard_pauses_after_checkpoint(run_dir)):
+            print(f"[campaign] {job.name}: {lost} pause(s) after its last checkpoint dropped (that time was lost "
+                  "with the segment's tail)", flush=True)
         with (run_dir.parent / f"{run_dir.name}.commits").open("a") as f:  # one line per segment
             f.write(self.head + "\n")
         at = f"from its checkpoint at env step {checkpoint_step(run_dir)}" if how == "resume" else "from env step 0"
@@ -608,6 +612,25 @@ def paused_seconds(run_dir: Path) -> float:
         stop, _, cont = line.partition(" ")
         total += max(0.0, float(cont) - float(stop))
     return total
+
+
+def discard_pauses_after_checkpoint(run_dir: Path) -> int:
+    """Drop the pauses that began after the run's newest checkpoint (those of a segment's tail that
+    a kill -9 lost: its wall time went with it, see clock.TrainClock); returns how many. Called when
+    the run resumes from that checkpoint. A stopped process saves nothing, so no pause straddles
+    a checkpoint; after a clean stop (its own checkpoint) nothing is dropped."""
+    path = pauses_path(run_dir)
+    ckpts = list((run_dir / "checkpoints").glob("step_*.ckpt"))
+    if not path.is_file() or not ckpts:
+        return 0
+    saved = max(c.stat().st_mtime for c in ckpts)
+    lines = path.read_text().splitlines()
+    kept = [line for line in lines if float(line.partition(" ")[0]) < saved]
+    if len(kept) < len(lines):
+        tmp = path.with_name(path.name + ".tmp")
+        tmp.write_text("".join(line + "\n" for line in kept))
+        tmp.replace(path)
+    return len(lines) - len(kept)
 
 
 def _state_run_dirs(root: Path, state: dict[str, Any]) -> list[Path]:

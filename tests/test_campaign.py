@@ -204,6 +204,29 @@ def test_pause_stops_the_jobs_and_their_pauses_come_off_the_ledger_wall(tmp_path
     assert meta["wall_s"] == 240.0 and meta["env_steps_per_s"] == 1.0 and meta["paused_s"] == 60.0
 
 
+def test_a_resume_drops_the_pauses_of_the_tail_a_kill_lost(tmp_path: Path) -> None:
+    # A kill -9 loses the time since the last checkpoint (the clock resumes from the checkpoint's
+    # elapsed_s): pauses in that tail must not come off the kept time too.
+    cp = load_benchmark("campaign")
+    run_dir = tmp_path / "seed_1"
+    (run_dir / "checkpoints").mkdir(parents=True)
+    for step, saved in ((10000, 1000.0), (20000, 2000.0)):
+        ckpt = run_dir / "checkpoints" / f"step_{step:09d}.ckpt"
+        ckpt.write_bytes(b"x")
+        os.utime(ckpt, (saved, saved))
+    pauses = run_dir.parent / "seed_1.pauses"
+    pauses.write_text("500.0 560.0\n1500.0 1530.0\n2100.0 2400.0\n2500.0 2510.0\n")
+    assert cp.paused_seconds(run_dir) == pytest.approx(400.0)
+    assert cp.discard_pauses_after_checkpoint(run_dir) == 2
+    assert pauses.read_text() == "500.0 560.0\n1500.0 1530.0\n" and cp.paused_seconds(run_dir) == pytest.approx(90.0)
+    assert cp.discard_pauses_after_checkpoint(run_dir) == 0  # a clean stop's resume drops nothing
+    assert pauses.read_text() == "500.0 560.0\n1500.0 1530.0\n"
+    (run_dir / "checkpoints" / "step_000020000.ckpt").unlink()
+    (run_dir / "checkpoints" / "step_000010000.ckpt").unlink()
+    assert cp.discard_pauses_after_checkpoint(run_dir) == 0  # no checkpoint: a start, not a resume
+    assert cp.paused_seconds(run_dir) == pytest.approx(90.0)
+
+
 def test_one_campaign_per_root_and_a_dead_ones_stopped_job_is_let_go(tmp_path: Path) -> None:
     cp = load_benchmark("campaign")
     root = tmp_path / "runs"
