@@ -11,6 +11,7 @@ from pathlib import Path
 import pytest
 import torch
 from helpers import TINY
+from omegaconf import OmegaConf
 
 from s2r_lightning import rundir
 
@@ -152,6 +153,23 @@ def test_orphaned_temporary_files_are_cleaned_at_start(finished: Path, tmp_path:
     assert "removed 1 temporary file" in proc.stdout
     assert not orphan.exists()
     assert not list((run_dir / "checkpoints").glob("*.tmp"))
+    # the longer budget is this segment's: config.yaml holds it, the first segment's is kept
+    assert "config.yaml now holds this segment's config (steps: 160 -> 240)" in proc.stdout
+    assert OmegaConf.load(run_dir / "config.yaml").steps == 240
+    assert OmegaConf.load(run_dir / "config.until_160.yaml").steps == 160
+
+
+def test_a_resume_that_changes_only_how_it_was_launched_keeps_config_yaml(tmp_path: Path) -> None:
+    run_dir = tmp_path / "run"
+    run_dir.mkdir()
+    first = "seed: 1\nsteps: 160\nresume: null\nallow_config_change: false\neval:\n  every: 80\n"
+    (run_dir / "config.yaml").write_text(first)
+    again = first.replace("resume: null", "resume: auto").replace("allow_config_change: false", "allow_config_change: true")
+    assert rundir.refresh_config(run_dir, again, 160) is None
+    assert (run_dir / "config.yaml").read_text() == first and not list(run_dir.glob("config.until_*"))
+    note = rundir.refresh_config(run_dir, again.replace("every: 80", "every: 40"), 160)
+    assert note == "config.yaml now holds this segment's config (eval.every: 80 -> 40); the previous one is config.until_160.yaml"
+    assert (run_dir / "config.until_160.yaml").read_text() == first
 
 
 # ------------------------------------------------------------------ 5. checkpoints and the disk

@@ -90,6 +90,50 @@ def write_text(run_dir: Path, name: str, text: str) -> None:
         raise os_error(f"run_dir={str(run_dir)!r}", err) from None
 
 
+#: keys of config.yaml that say how and where this process was launched, not how the run trains
+PER_LAUNCH_KEYS = ("resume", "allow_config_change", "run_dir")
+
+
+def refresh_config(run_dir: Path, text: str, resume_step: int) -> str | None:
+    """On a resume: config.yaml := `text` (this segment's resolved config) where it changes more
+    than PER_LAUNCH_KEYS (a longer budget, another evaluation cadence, ...); the config it replaces
+    is kept as `config.until_<resume_step>.yaml`. Returns a notice naming what changed, or None.
+    config.yaml so always holds the config the run finishes under (its budget for the ledger)."""
+    import yaml  # PyYAML comes with omegaconf
+
+    path = run_dir / "config.yaml"
+    try:
+        then = yaml.safe_load(path.read_text()) if path.is_file() else None
+    except yaml.YAMLError:
+        then = None  # unreadable: replaced below, its text kept
+    now = yaml.safe_load(text)
+    flat_then, flat_now = flatten(then), flatten(now)
+    changed = sorted(k for k in set(flat_then) | set(flat_now)
+                     if k.split(".")[0] not in PER_LAUNCH_KEYS and flat_then.get(k) != flat_now.get(k))
+    if then is not None and not changed:
+        return None
+    kept = f"config.until_{resume_step}.yaml"
+    try:
+        if path.is_file():
+            os.replace(path, run_dir / kept)
+        path.write_text(text)
+    except OSError as err:
+        raise os_error(f"run_dir={str(run_dir)!r}", err) from None
+    shown = "; ".join(f"{k}: {flat_then.get(k)!r} -> {flat_now.get(k)!r}" for k in changed[:4])
+    more = "; ..." if len(changed) > 4 else ""
+    return f"config.yaml now holds this segment's config ({shown or 'unreadable before'}{more}); the previous one is {kept}"
+
+
+def flatten(d: object, prefix: str = "") -> dict[str, object]:
+    """{'a.b': leaf} of a nested dict (a leaf at the top: {})."""
+    if not isinstance(d, dict):
+        return {prefix: d} if prefix else {}
+    out: dict[str, object] = {}
+    for k, v in d.items():
+        out.update(flatten(v, f"{prefix}.{k}" if prefix else str(k)))
+    return out
+
+
 def loadable(path: Path) -> bool:
     """True iff `path` loads as a checkpoint of this project (mmap: no full read of the replay)."""
     import pickle

@@ -71,15 +71,6 @@ def _start(cfg: DictConfig) -> rundir.Start:
 RESUME_KEYS = ("seed", "task", "agent", "setting", "env", "replay", "trainer.devices", "trainer.num_nodes")
 
 
-def _flatten(d: Any, prefix: str = "") -> dict[str, Any]:
-    if not isinstance(d, dict):
-        return {prefix: d}
-    out: dict[str, Any] = {}
-    for k, v in d.items():
-        out.update(_flatten(v, f"{prefix}.{k}" if prefix else str(k)))
-    return out
-
-
 def _resume_state(cfg: DictConfig, ckpt_path: Path) -> int:
     """Check the checkpoint was made by this config; return its env step (total over ranks)."""
     import torch
@@ -87,8 +78,8 @@ def _resume_state(cfg: DictConfig, ckpt_path: Path) -> int:
     # rundir.decide_start chose it only if it loads as this project's checkpoint
     ckpt = torch.load(ckpt_path, map_location="cpu", weights_only=False, mmap=True)
     saved = ckpt["run_config"]
-    now = _flatten(OmegaConf.to_container(cfg, resolve=True))
-    then = _flatten(saved)
+    now = rundir.flatten(OmegaConf.to_container(cfg, resolve=True))
+    then = rundir.flatten(saved)
     diffs, newer = [], []
     for key in RESUME_KEYS:
         a = {k: v for k, v in then.items() if k == key or k.startswith(key + ".")}
@@ -290,6 +281,9 @@ def _train(cfg: DictConfig, early: EarlySignals, extra_callbacks: list[L.Callbac
             rundir.write_text(run_dir, "config.yaml", build.resolved_yaml(cfg))
         elif resume_step is not None:
             evaluation.truncate_csv(resume_step)  # rows a killed process wrote after its checkpoint
+            changed = rundir.refresh_config(run_dir, build.resolved_yaml(cfg), resume_step)
+            if changed:
+                print(f"note: {changed}", flush=True)
         if ckpt_path is None:  # the resolved config as TensorBoard hparams, once per run
             from s2r_lightning.loggers import RunTensorBoardLogger, flat_hparams
 
