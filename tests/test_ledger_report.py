@@ -61,7 +61,7 @@ def test_iqm_ci_and_paired_by_hand() -> None:
     point, lo, hi = iqm_ci([10.0, 20.0, 30.0, 40.0], reps=500)
     assert point == pytest.approx(25.0)  # the mean of the middle half
     assert 10.0 <= lo <= point <= hi <= 40.0
-    assert iqm_ci([7.0]) == (7.0, 7.0, 7.0)
+    assert iqm_ci([7.0]) == (7.0, None, None)  # one seed: no interval
     assert paired({1: 5.0}, {2: 3.0}) is None
     assert paired({1: 5.0, 2: 1.0}, {1: 3.0, 2: 2.0})["ahead"] == 1
 

@@ -14,11 +14,12 @@ from s2r_lightning.report import published, published_score, report, scan
 
 
 def fake_run(root: Path, task: str, agent: str, seed: int, curve: dict[int, float], setting: str = "default",
-             repeat: int = 8) -> Path:
+             repeat: int = 8, budget: int | None = None) -> Path:
     d = root / task / agent / setting / f"seed_{seed}"
     d.mkdir(parents=True)
     (d / "config.yaml").write_text(
         f"seed: {seed}\ntask:\n  name: {task}\n  action_repeat: {repeat}\nagent:\n  name: {agent}\nsetting:\n  name: {setting}\n"
+        + (f"steps: {budget}\n" if budget is not None else "")
     )
     with (d / "metrics.csv").open("w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=["env_step", "train/critic_loss", "eval/episode_return"])
@@ -91,3 +92,75 @@ def test_a_run_under_an_agent_plus_variant_folder_is_its_own_group(tmp_path: Pat
     runs = {r.path: r.group for r in scan(tmp_path)}
     assert runs == {plain: ("cartpole_swingup", "s2r", "default"),
                     variant: ("cartpole_swingup", "s2r+shared_crop", "default")}
+
+
+def test_runs_short_of_their_budget_are_named_in_the_docs_and_readme(tmp_path: Path) -> None:
+    root = tmp_path / "runs"
+    for seed in (1, 2):
+        fake_run(root, "cartpole_swingup", "rad", seed, {0: 1.0, 100000: 300.0 + seed}, budget=100000)
+    stopped = fake_run(root, "cartpole_swingup", "rad", 3, {0: 1.0, 50000: 900.0}, budget=100000)
+    planned = fake_run(root, "cartpole_swingup", "rad", 4, {0: 1.0, 20000: 900.0}, budget=20000)
+    docs, readme = tmp_path / "b.md", tmp_path / "R.md"
+    docs.write_text("<!-- results:begin -->\n<!-- results:end -->\n")
+    readme.write_text("<!-- results-summary:begin -->\n<!-- results-summary:end -->\n")
+    result = report(root, tmp_path / "out", [20000, 100000], reps=50, docs=docs, summary_into=readme)
+    col = result["summary"]["cartpole_swingup/rad/default"]["columns"]["100000"]
+    assert col["n"] == 2 and col["short_of_budget"] == [f"{stopped} (at 50000 of 100000)"]
+    assert f"{planned} (at 20000 of 20000)" in col["not_reached"]  # planned shorter: listed in report.md only
+    text, summary = docs.read_text(), readme.read_text()
+    assert f"- 100k, cartpole_swingup / rad / default: {stopped} (at 50000 of 100000)" in text
+    assert str(planned) not in text and str(planned) in (tmp_path / "out" / "report.md").read_text()
+    assert f"stopped short of their budget: {stopped} (at 50000 of 100000)." in summary
+
+
+def test_non_finite_returns_are_no_score_and_one_seed_has_no_interval(tmp_path: Path) -> None:
+    fake_run(tmp_path, "cartpole_swingup", "rad", 1, {0: 1.0, 50000: 200.0, 100000: float("nan")})
+    fake_run(tmp_path, "cartpole_swingup", "s2r", 1, {0: 1.0, 100000: 700.0})
+    result = report(tmp_path, tmp_path / "out", [100000], reps=50)
+    rad = result["summary"]["cartpole_swingup/rad/default"]["columns"]["100000"]
+    assert rad["n"] == 0 and any("(at 50000)" in s for s in rad["not_reached"])
+    s2r = result["summary"]["cartpole_swingup/s2r/default"]["columns"]["100000"]
+    assert s2r["se"] is None and s2r["iqm_lo"] is None
+    assert "| 700 ± - (1) | 700 [-] |" in (tmp_path / "out" / "report.md").read_text()
+    assert "nan" not in (tmp_path / "out" / "report.md").read_text()
+
+
+def test_curves_average_only_the_steps_every_seed_has() -> None:
+    from s2r_lightning.report import RunRecord, common_curve
+
+    def run(seed: int, evals: dict[float, float]) -> RunRecord:
+        return RunRecord(Path(f"s{seed}"), "t", "rad", "default", seed, 3, evals)
+
+    a = run(1, {0.0: 0.0, 10000.0: 100.0, 20000.0: 200.0, 99999.0: 500.0})  # action repeat 3: a 100k budget ends at 99999
+    b = run(2, {0.0: 10.0, 10000.0: 300.0, 20000.0: 400.0, 100000.0: 700.0})
+    c = run(3, {0.0: 20.0, 8000.0: 50.0, 10000.0: 200.0})  # another grid, stopped at 10k
+    xs, mean, se = common_curve([a, b])
+    assert xs == [0.0, 10000.0, 20000.0, 100000.0] and list(mean) == [5.0, 200.0, 300.0, 600.0]
+    assert se[1] == pytest.approx(100.0)  # std(100, 300) / sqrt(2)
+    xs, mean, _ = common_curve([a, b, c])
+    assert xs == [0.0, 10000.0] and list(mean) == [10.0, 200.0]  # never a mean over fewer seeds
+    xs, _, se = common_curve([c])
+    assert xs == [0.0, 8000.0, 10000.0] and list(se) == [0.0, 0.0, 0.0]
+
+
+def test_the_aggregate_and_its_profiles_are_reproducible(tmp_path: Path) -> None:
+    for task in ("cartpole_swingup", "cup_catch"):
+        for seed in (1, 2, 3):
+            fake_run(tmp_path, task, "rad", seed, {100000: 400.0 + 37 * seed})
+    first = report(tmp_path, tmp_path / "a", [100000], reps=100)["aggregate"]
+    again = report(tmp_path, tmp_path / "b", [100000], reps=100)["aggregate"]
+    assert first == again and first["columns"]["100000"]["rad"]["ci95"][0] < first["columns"]["100000"]["rad"]["ci95"][1]
+    import numpy as np
+
+    from s2r_lightning.report import performance_profiles
+
+    scores = {"rad": np.array([[0.4, 0.5], [0.6, 0.2], [0.9, 0.7]])}  # (runs, tasks)
+    thresholds = np.linspace(0.0, 1.0, 11)
+    (dist, ci), (dist2, ci2) = (performance_profiles(scores, thresholds, reps=100) for _ in range(2))
+    assert np.array_equal(ci["rad"], ci2["rad"]) and np.array_equal(dist["rad"], dist2["rad"])
+    assert dist["rad"][5] == pytest.approx(3 / 6)  # the fraction of the 6 scores above 0.5
+    np.random.seed(5)
+    expected = np.random.random()
+    np.random.seed(5)
+    performance_profiles(scores, thresholds, reps=10)
+    assert np.random.random() == expected  # the caller's global numpy stream is put back

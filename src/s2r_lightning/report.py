@@ -12,9 +12,11 @@ results-ledger entry (a folder holding run.json: s2r_lightning.ledger), groups t
   published mean +- std beside it (`published_scores.json`, shipped in the package). A run's
   value at a column is its evaluation at that env step (within one policy step: a budget that is
   not a multiple of the action repeat ends just short of it). Runs that have not reached a column
-  are listed by name with the env step they reached, never silently dropped;
+  are listed by name with the env step they reached and their budget, never silently dropped
+  (the docs and the README list those that stopped short of their own budget);
 - learning curves, one PNG per task (`curves_<task>.png`, mean +- s.e. over seeds, one line per
-  agent / setting, the published 100k / 500k points marked) and one grid of all tasks;
+  agent / setting, drawn at the evaluation steps every one of its seeds has, so a line never
+  changes the seeds it averages; the published 100k / 500k points marked) and one grid of all tasks;
 - per group and column: the values per seed (with each run's precision), the IQM over seeds with
   a 95 % bootstrap CI (rliable), and, for every agent with a `rad` group on the same task and
   setting, the paired-by-seed difference (agent minus RAD: mean +- s.e. of the per-seed
@@ -24,7 +26,11 @@ results-ledger entry (a folder holding run.json: s2r_lightning.ledger), groups t
   directory under a folder named `<agent>+<variant>` (the campaign's layout) is in that group;
 - with at least two tasks: aggregate scores per column with rliable (IQM of returns / 1000 with
   95 % stratified-bootstrap confidence intervals; agents need runs on every task, the first
-  min-over-tasks seeds are used) and performance profiles (`profiles_<column>.png`).
+  min-over-tasks seeds are used) and performance profiles (`profiles_<column>.png`). Every
+  bootstrap is seeded: the same ledger gives the same report.
+
+Evaluations with a non-finite return are left out of a run's curve (the run then reached its last
+finite evaluation). One seed has no standard error and no confidence interval: shown as `-`.
 
 The last printed line is one JSON object with the table's figures.
 """
@@ -62,6 +68,7 @@ class RunRecord:
     meta: dict[str, Any] = field(default_factory=dict)  # a ledger entry's run.json
     generalisation: dict[str, dict[str, Any]] = field(default_factory=dict)  # setting -> final checkpoint's result
     episodes: int | None = None  # episodes per evaluation (None: not recorded)
+    budget: int | None = None  # the env steps the run was to train (None: not recorded)
 
     @property
     def group(self) -> tuple[str, str, str]:
@@ -71,10 +78,19 @@ class RunRecord:
     def reached(self) -> float:
         return max(self.evals, default=0.0)
 
-    def at(self, step: int) -> float | None:
+    def at(self, step: float) -> float | None:
         """The evaluation at `step` (within one policy step below it), or None."""
         hits = [s for s in self.evals if step - self.action_repeat < s <= step]
         return self.evals[max(hits)] if hits else None
+
+    def meant_to_reach(self, step: int) -> bool:
+        """Whether the run's budget reaches `step` (within one policy step; True when unknown)."""
+        return self.budget is None or self.budget > step - self.action_repeat
+
+    def shortfall(self) -> str:
+        """'<path> (at <env step> of <budget>)': where a run that has not reached a column stopped."""
+        of = f" of {self.budget}" if self.budget is not None else ""
+        return f"{self.path} (at {int(self.reached)}{of})"
 
 
 def read_curve(metrics: Path) -> dict[float, float]:
@@ -83,7 +99,9 @@ def read_curve(metrics: Path) -> dict[float, float]:
     with metrics.open(newline="") as f:
         for row in csv.DictReader(f):
             if row.get("eval/episode_return") and row.get("env_step"):
-                out[float(row["env_step"])] = float(row["eval/episode_return"])
+                value = float(row["eval/episode_return"])
+                if math.isfinite(value):  # a non-finite return is no score
+                    out[float(row["env_step"])] = value
     return dict(sorted(out.items()))
 
 
@@ -105,19 +123,23 @@ def scan(root: Path) -> list[RunRecord]:
         # a folder named <agent>+<variant> above the run (the campaign's layout) is its group
         label = next((part for part in reversed(d.relative_to(root).parts) if part.startswith(agent + "+")), agent)
         episodes = OmegaConf.select(cfg, "eval.episodes", default=None)
+        budget = OmegaConf.select(cfg, "steps", default=None)
         runs.append(RunRecord(d, str(cfg.task.name), label, str(cfg.setting.name), int(cfg.seed),
                               int(repeat), read_curve(d / "metrics.csv"),
                               precision=str(OmegaConf.select(cfg, "trainer.precision", default="?")),
-                              episodes=int(episodes) if episodes is not None else None))
+                              episodes=int(episodes) if episodes is not None else None,
+                              budget=int(budget) if budget is not None else None))
     for e in ledger.entries(root):
         m = e.meta
-        evals = {float(r["env_step"]): float(r["return_mean"]) for r in e.evals if r.get("return_mean")}
+        evals = {float(r["env_step"]): float(r["return_mean"]) for r in e.evals
+                 if r.get("return_mean") and math.isfinite(float(r["return_mean"]))}
         counts = {int(float(r["n_episodes"])) for r in e.evals if r.get("n_episodes")}
         runs.append(RunRecord(e.path, m["task"], e.key.label, m.get("setting", "default"), int(m["seed"]),
                               int(m.get("action_repeat", 1)), dict(sorted(evals.items())),
                               precision=str(m.get("precision", "?")), source=str(m.get("source", "run")),
                               date=str(m.get("date", "")), meta=m, generalisation=e.generalisation,
-                              episodes=max(counts) if len(counts) == 1 else None))
+                              episodes=max(counts) if len(counts) == 1 else None,
+                              budget=int(m["budget_env_steps"]) if m.get("budget_env_steps") else None))
     return sorted(runs, key=lambda r: (r.group, r.seed, str(r.path)))
 
 
@@ -136,22 +158,35 @@ def one_per_seed(members: list[RunRecord], among: list[RunRecord] | None = None)
     return [best[s] for s in sorted(best)]
 
 
-def iqm_ci(values: list[float], reps: int = 2000, seed: int = 0) -> tuple[float, float, float]:
+def iqm_ci(values: list[float], reps: int = 2000, seed: int = 0) -> tuple[float, float | None, float | None]:
     """(IQM, 95 % CI low, high) of one group's per-seed values (rliable: interquartile mean,
-    percentile bootstrap over seeds). One value: that value, a zero-width interval."""
+    percentile bootstrap over seeds). One value: that value and no interval (None, None)."""
     import numpy as np
 
     if len(values) == 1:
-        return values[0], values[0], values[0]
-    from rliable import library as rly
+        return values[0], None, None
     from rliable import metrics
 
     scores = {"g": np.asarray(values, dtype=float)[:, None]}  # (runs, 1 task)
-    with warnings.catch_warnings():  # arch's notice about RandomState; a fixed one keeps docs stable
-        warnings.simplefilter("ignore", FutureWarning)
-        point, ci = rly.get_interval_estimates(scores, lambda x: np.array([metrics.aggregate_iqm(x)]), reps=reps,
-                                               random_state=np.random.RandomState(seed))
+    point, ci = seeded_interval_estimates(scores, lambda x: np.array([metrics.aggregate_iqm(x)]), reps=reps, seed=seed)
     return float(point["g"][0]), float(ci["g"][0][0]), float(ci["g"][1][0])
+
+
+def seeded_interval_estimates(scores: dict[str, Any], func: Any, reps: int, seed: int = 0) -> tuple[Any, Any]:
+    """rly.get_interval_estimates, reproducible: rliable's StratifiedBootstrap draws its resamples
+    from numpy's global generator whatever random_state it is given, so that generator is seeded
+    for the call and put back after it (a caller's own numpy stream is left as it was)."""
+    import numpy as np
+    from rliable import library as rly
+
+    state = np.random.get_state()
+    np.random.seed(seed)
+    try:
+        with warnings.catch_warnings():  # arch's notice about random_state
+            warnings.simplefilter("ignore", FutureWarning)
+            return rly.get_interval_estimates(scores, func, reps=reps, random_state=np.random.RandomState(seed))
+    finally:
+        np.random.set_state(state)
 
 
 def by_precision(runs: list[RunRecord], step: int) -> dict[int, dict[str, float]]:
@@ -186,9 +221,10 @@ def published_score(task: str, agent: str, steps: int = 100000) -> tuple[float, 
     return (float(entry[0]), float(entry[1])) if entry else None
 
 
-def mean_se(values: list[float]) -> tuple[float, float]:
+def mean_se(values: list[float]) -> tuple[float, float | None]:
+    """(mean, standard error with ddof 1); one value has no standard error: None."""
     mean = statistics.fmean(values)
-    return mean, (statistics.stdev(values) / math.sqrt(len(values)) if len(values) > 1 else 0.0)
+    return mean, (statistics.stdev(values) / math.sqrt(len(values)) if len(values) > 1 else None)
 
 
 def summarise(runs: list[RunRecord], columns: list[int], reps: int = 2000) -> dict[str, Any]:
@@ -205,9 +241,11 @@ def summarise(runs: list[RunRecord], columns: list[int], reps: int = 2000) -> di
             # per column: a seed counts with a run that reached it, whichever of its runs that is
             hits = [(r, r.at(c)) for r in one_per_seed(group_runs, among=[r for r in group_runs if r.at(c) is not None])]
             vals = {r.seed: float(v) for r, v in hits if v is not None}
-            short = [f"{r.path} (at {int(r.reached)})" for r in one_per_seed(group_runs) if r.seed not in vals]
+            missing = [r for r in one_per_seed(group_runs) if r.seed not in vals]
             col: dict[str, Any] = {"values": vals, "precision": {r.seed: r.precision for r, _ in hits}, "n": len(vals),
-                                   "not_reached": short, "by_precision": by_precision(group_runs, c)}
+                                   "not_reached": [r.shortfall() for r in missing],
+                                   "short_of_budget": [r.shortfall() for r in missing if r.meant_to_reach(c)],
+                                   "by_precision": by_precision(group_runs, c)}
             if vals:
                 col["mean"], col["se"] = mean_se(list(vals.values()))
                 col["iqm"], col["iqm_lo"], col["iqm_hi"] = iqm_ci(list(vals.values()), reps=reps)
@@ -231,19 +269,28 @@ def summarise(runs: list[RunRecord], columns: list[int], reps: int = 2000) -> di
 PRECISION_MARK = {"32-true": "f", "bf16-mixed": "b"}
 
 
-def _pm(mean: float, se: float, n: int, sign: bool = False) -> str:
+def _pm(mean: float, se: float | None, n: int, sign: bool = False) -> str:
     """'mean ± s.e.'; one seed has no standard error: 'mean ± -'."""
     m = f"{mean:+.0f}" if sign else f"{mean:.0f}"
-    return f"{m} ± {se:.0f}" if n > 1 else f"{m} ± -"
+    return f"{m} ± {se:.0f}" if n > 1 and se is not None else f"{m} ± -"
+
+
+def _iqm_cell(col: dict[str, Any]) -> str:
+    """'IQM [lo, hi]'; one seed has no interval: 'IQM [-]'."""
+    if col["iqm_lo"] is None:
+        return f"{col['iqm']:.0f} [-]"
+    return f"{col['iqm']:.0f} [{col['iqm_lo']:.0f}, {col['iqm_hi']:.0f}]"
 
 
 def _seed_cell(col: dict[str, Any]) -> str:
     return ", ".join(f"{v:.0f}{PRECISION_MARK.get(col['precision'][s], '?')}" for s, v in sorted(col["values"].items()))
 
 
-def table_lines(summary: dict[str, Any], columns: list[int], short: bool = True) -> list[str]:
+def table_lines(summary: dict[str, Any], columns: list[int], short: str = "not_reached") -> list[str]:
     """The Markdown table: per group and column, mean ± s.e. (n), IQM [95 % CI], the per-seed
-    values (f = 32-true, b = bf16-mixed), the paired difference to RAD and the published score."""
+    values (f = 32-true, b = bf16-mixed), the paired difference to RAD and the published score;
+    below it the runs not in a column's figures: `short` "not_reached" (every one) or
+    "short_of_budget" (those whose budget reaches the column)."""
     head = "| task | agent | setting | " + " | ".join(
         f"{k}k mean ± s.e. (n) | {k}k IQM [95 % CI] | {k}k per seed | {k}k minus RAD, paired (ahead) | {k}k published"
         for k in (c // 1000 for c in columns)) + " |"
@@ -257,24 +304,25 @@ def table_lines(summary: dict[str, Any], columns: list[int], short: bool = True)
             col = e["columns"][str(c)]
             if col["n"]:
                 cells += [f"{_pm(col['mean'], col['se'], col['n'])} ({col['n']})",
-                          f"{col['iqm']:.0f} [{col['iqm_lo']:.0f}, {col['iqm_hi']:.0f}]", _seed_cell(col)]
+                          _iqm_cell(col), _seed_cell(col)]
                 d = col.get("vs_rad")
                 cells.append(f"{_pm(d['mean'], d['se'], d['n'], sign=True)} ({d['ahead']}/{d['n']})" if d else "-")
             else:
                 cells += ["not reached", "-", "-", "-"]
             cells.append(f"{col['published'][0]:.0f} ± {col['published'][1]:.0f}" if col["published"] else "-")
         lines.append("| " + " | ".join(cells) + " |")
-    short = [(e, c, s) for e in summary.values() for c in columns for s in e["columns"][str(c)]["not_reached"]] if short else []
-    if short:
-        lines += ["", "Runs that have not reached a column (not in its figures):", ""]
-        lines += [f"- {c // 1000}k, {e['task']} / {e['agent']} / {e['setting']}: {s}" for e, c, s in short]
+    missing = [(e, c, s) for e in summary.values() for c in columns for s in e["columns"][str(c)][short]]
+    if missing:
+        what = "have not reached a column" if short == "not_reached" else "stopped short of their budget"
+        lines += ["", f"Runs that {what} (not in its figures):", ""]
+        lines += [f"- {c // 1000}k, {e['task']} / {e['agent']} / {e['setting']}: {s}" for e, c, s in missing]
     return lines
 
 
 def summary_lines(summary: dict[str, Any], column: int) -> list[str]:
     """A short table for the README: mean ± s.e. (n) at one column and the paired gap to RAD."""
     k = column // 1000
-    lines = [f"| task | agent | setting | {k}k env steps: mean ± s.e. (seeds) | minus RAD, paired by seed (seeds ahead) |",
+    lines = [f"| task | agent | setting | {k}k env steps: mean ± s.e. (seeds) | minus RAD, paired by seed (seeds ahead; RAD's run in the agent's precision) |",
              "|---|---|---|---|---|"]
     for e in summary.values():
         col = e["columns"][str(column)]
@@ -284,6 +332,9 @@ def summary_lines(summary: dict[str, Any], column: int) -> list[str]:
         agent = e["agent"] + (" (RAD's own code)" if e["sources"] == ["reference_implementation"] else "")
         lines.append(f"| {e['task']} | {agent} | {e['setting']} | {_pm(col['mean'], col['se'], col['n'])} ({col['n']}) | "
                      + (f"{_pm(d['mean'], d['se'], d['n'], sign=True)} ({d['ahead']} of {d['n']})" if d else "-") + " |")
+    short = [s for e in summary.values() for s in e["columns"][str(column)]["short_of_budget"]]
+    if short:
+        lines += ["", f"Not in these figures, stopped short of their budget: {'; '.join(short)}."]
     return lines
 
 
@@ -397,14 +448,26 @@ def write_block(path: Path, name: str, lines: list[str]) -> None:
         tmp.unlink(missing_ok=True)
 
 
-def mean_se_curve(curves: list[dict[float, float]], xs: list[float]) -> tuple[Any, Any]:
-    """Mean and standard error over the curves that have each x (one curve: s.e. 0)."""
+def common_curve(runs: list[RunRecord]) -> tuple[list[float], Any, Any]:
+    """(xs, mean, s.e.) over `runs` at the evaluation steps every one of them has (steps within
+    one policy step of each other are one point, named by the largest): a mean never changes the
+    seeds it averages, and a group stops at its shortest run. One run: s.e. 0."""
     import numpy as np
 
-    ys = [[c[x] for c in curves if x in c] for x in xs]
-    mean = np.array([np.mean(y) for y in ys])
-    se = np.array([np.std(y, ddof=1) / math.sqrt(len(y)) if len(y) > 1 else 0.0 for y in ys])
-    return mean, se
+    if not runs:
+        return [], np.array([]), np.array([])
+    repeat = max(r.action_repeat for r in runs)
+    points: list[float] = []
+    for x in sorted({x for r in runs for x in r.evals}):
+        if points and x - points[-1] < repeat:
+            points[-1] = x
+        else:
+            points.append(x)
+    xs = [x for x in points if all(r.at(x) is not None for r in runs)]
+    ys = np.array([[r.at(x) for r in runs] for x in xs], dtype=float).reshape(len(xs), len(runs))
+    mean = ys.mean(1)
+    se = ys.std(1, ddof=1) / math.sqrt(len(runs)) if len(runs) > 1 else np.zeros(len(xs))
+    return xs, mean, se
 
 
 def plot_curves(ax: Any, runs: list[RunRecord], task: str, columns: list[int]) -> None:
@@ -412,13 +475,13 @@ def plot_curves(ax: Any, runs: list[RunRecord], task: str, columns: list[int]) -
     pub = published()["scores"]
     groups = sorted({(r.agent, r.setting) for r in runs if r.task == task})
     for i, (agent, setting) in enumerate(groups):
-        curves = [r.evals for r in runs if r.task == task and r.agent == agent and r.setting == setting and r.evals]
-        xs = sorted({x for c in curves for x in c})
+        members = [r for r in runs if r.task == task and r.agent == agent and r.setting == setting and r.evals]
+        xs, mean, se = common_curve(members)
         if not xs:
             continue
-        mean, se = mean_se_curve(curves, xs)
         label = agent if setting == "default" else f"{agent} ({setting})"
-        ax.plot(xs, mean, color=f"C{i}", lw=2, label=f"{label}, {len(curves)} seed(s)")
+        ax.plot(xs, mean, color=f"C{i}", lw=2, marker="." if len(xs) < 3 else None,
+                label=f"{label}, {len(members)} seed(s)")
         ax.fill_between(xs, mean - se, mean + se, color=f"C{i}", alpha=0.2, lw=0)
         for c in columns:
             p = pub.get(str(c), {}).get(task, {}).get(agent) if setting == "default" else None
@@ -462,10 +525,17 @@ def write_curves(runs: list[RunRecord], out: Path, columns: list[int]) -> list[P
     return paths
 
 
+def performance_profiles(scores: dict[str, Any], thresholds: Any, reps: int = 2000, seed: int = 0) -> tuple[Any, Any]:
+    """rliable's score distributions (runs x tasks scores -> the fraction above each threshold)
+    with seeded stratified-bootstrap CIs (rly.create_performance_profile takes no seed)."""
+    from rliable import library as rly
+
+    return seeded_interval_estimates(scores, lambda x: rly.score_distributions(x, thresholds), reps=reps, seed=seed)
+
+
 def aggregate(runs: list[RunRecord], columns: list[int], out: Path, reps: int = 2000) -> dict[str, Any]:
     """rliable IQM (95 % stratified-bootstrap CI) per agent and column; performance profiles."""
     import numpy as np
-    from rliable import library as rly
     from rliable import metrics, plot_utils
 
     tasks = sorted({r.task for r in runs if r.setting == "default"})
@@ -485,7 +555,7 @@ def aggregate(runs: list[RunRecord], columns: list[int], out: Path, reps: int = 
         if not scores:
             continue
         iqm = lambda x: np.array([metrics.aggregate_iqm(x)])  # noqa: E731
-        point, ci = rly.get_interval_estimates(scores, iqm, reps=reps)
+        point, ci = seeded_interval_estimates(scores, iqm, reps=reps)
         result["columns"][str(c)] = {
             a: {"iqm": float(point[a][0]), "ci95": [float(ci[a][0][0]), float(ci[a][1][0])], "runs_per_task": int(s.shape[0])}
             for a, s in scores.items()
@@ -496,7 +566,7 @@ def aggregate(runs: list[RunRecord], columns: list[int], out: Path, reps: int = 
         import matplotlib.pyplot as plt
 
         thresholds = np.linspace(0.0, 1.0, 41)
-        dist, dist_ci = rly.create_performance_profile(scores, thresholds)
+        dist, dist_ci = performance_profiles(scores, thresholds, reps=reps)
         fig, ax = plt.subplots(figsize=(6, 4))
         plot_utils.plot_performance_profiles(dist, thresholds, performance_profile_cis=dist_ci,
                                              colors=dict(zip(scores, [f"C{i}" for i in range(len(scores))], strict=True)),
@@ -532,7 +602,7 @@ def docs_lines(root: Path, runs: list[RunRecord], summary: dict[str, Any], colum
              "of the differences (seeds where the agent is ahead). "
              f"Published: the S2R paper's Table 1 (mean ± std, 10 seeds). {published()['step_unit']}", ""]
     for c in columns:
-        lines += [f"**At {c // 1000}k env steps**", "", *table_lines(summary, [c], short=False), ""]
+        lines += [f"**At {c // 1000}k env steps**", "", *table_lines(summary, [c], short="short_of_budget"), ""]
     lines += [f"![{p.stem}]({os.path.relpath(p, docs.parent)})" for p in pngs if p.stem != "curves_grid"]
     latent = next_latent_lines(runs)
     if latent:
@@ -552,7 +622,7 @@ def report(root: Path, out: Path, columns: list[int], reps: int = 2000, docs: Pa
            summary_into: Path | None = None) -> dict[str, Any]:
     runs = scan(root)
     if not runs:
-        raise SystemExit(f"error: RUNS={root}: no run directories (config.yaml + metrics.csv) under it")
+        raise SystemExit(f"error: RUNS={root}: no run directories (config.yaml + metrics.csv) or ledger entries (run.json) under it")
     out.mkdir(parents=True, exist_ok=True)
     summary = summarise(runs, columns, reps=reps)
     # curves and aggregates count each seed once, as the table does
