@@ -38,6 +38,16 @@ def test_load_module_rebuilds_the_agent(trained: Path) -> None:
         SACModule.load_from_checkpoint(path)
 
 
+def test_a_multi_rank_checkpoint_counts_the_env_steps_of_all_its_ranks(trained: Path, tmp_path: Path) -> None:
+    ckpt = torch.load(trained / "checkpoints" / "last.ckpt", weights_only=False, map_location="cpu")
+    ckpt["counters"]["world_size"] = 2  # as a 2-process DDP run writes it: per-rank counts
+    path = tmp_path / "two_ranks.ckpt"
+    torch.save(ckpt, path)
+    module = build.load_module(path)
+    assert module.counters.world_size == 2
+    assert module.counters.total_env_steps == 2 * ckpt["counters"]["env_steps"]
+
+
 def _evaluate(*args: str, cwd: Path) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "s2r_lightning.evaluate", *args], cwd=cwd,
                           capture_output=True, text=True, timeout=300)

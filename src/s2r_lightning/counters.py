@@ -31,8 +31,12 @@ class Counters:
         return asdict(self)
 
     def load_state_dict(self, state: dict[str, int]) -> None:
+        """All counts, the ranks included: a module rebuilt to evaluate or act (no Trainer) then
+        counts a multi-GPU checkpoint's env steps over all its ranks; a training resume has
+        checked that its own number of ranks is the checkpoint's."""
         for key in ("env_steps", "policy_steps", "updates", "episodes"):
             setattr(self, key, int(state[key]))
+        self.world_size = int(state.get("world_size", 1))
 
 
 def crossed(env_step: int, last: int, every: int) -> bool:
