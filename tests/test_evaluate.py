@@ -60,6 +60,7 @@ def test_cli_evaluates_under_another_setting_and_writes_a_video(trained: Path, t
     result = json.loads(proc.stdout.strip().splitlines()[-1])
     assert result["episodes"] == 2 and len(result["returns"]) == 2
     assert result["setting"] == "image" and result["trained_setting"] == "default"
+    assert result["held_out_backgrounds"] is True  # the built-in evaluation photographs
     assert result["episode_return_mean"] == pytest.approx(sum(result["returns"]) / 2)
     video = Path(result["video"])
     assert video.parent == tmp_path and video.is_file()
@@ -77,3 +78,13 @@ def test_cli_is_deterministic_and_refuses_non_checkpoints(trained: Path, tmp_pat
     bad.write_bytes(b"nope")
     proc = _evaluate(str(bad), cwd=tmp_path)
     assert proc.returncode == 2 and f"not a checkpoint: {bad}" in proc.stderr
+
+
+def test_evaluation_on_the_training_backgrounds_is_said(tmp_path: Path) -> None:
+    assert build.eval_on_train_backgrounds(compose_cfg([*TINY, "setting=image"])) is None  # built-in splits
+    assert build.eval_on_train_backgrounds(compose_cfg(TINY)) is None  # no backgrounds
+    own = [*TINY, "setting=image", f"setting.background.source_dir={tmp_path}"]
+    note = build.eval_on_train_backgrounds(compose_cfg(own))
+    assert note is not None and "not held-out" in note and "eval_source_dir" in note
+    held_out = [*own, f"setting.background.eval_source_dir={tmp_path / 'val'}"]
+    assert build.eval_on_train_backgrounds(compose_cfg(held_out)) is None

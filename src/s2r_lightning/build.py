@@ -46,6 +46,17 @@ def background_spec(cfg: DictConfig, split: str) -> Any:
     return BackgroundSpec(kind=bg.kind, source_dir=source, split=split if source is None else "all")
 
 
+def eval_on_train_backgrounds(cfg: DictConfig) -> str | None:
+    """Where evaluation plays the training backgrounds (a `source_dir` of the user's without an
+    `eval_source_dir`), the one-line notice that says so; None where they are held out (the
+    built-in splits, or two directories) or there are none."""
+    bg = cfg.setting.background
+    if bg is None or bg.source_dir is None or bg.eval_source_dir is not None:
+        return None
+    return (f"evaluation plays the training backgrounds (setting.background.source_dir={str(bg.source_dir)!r}, "
+            "eval_source_dir=null): not held-out backgrounds; set setting.background.eval_source_dir to hold some out")
+
+
 def verify_backgrounds(cfg: DictConfig) -> None:
     """Decode every file of the train and eval background sources (ValueError naming a bad one)."""
     from s2r_lightning.envs import verify_sources

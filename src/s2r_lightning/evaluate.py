@@ -100,6 +100,9 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     except ValueError as err:
         print(f"error: {err}", file=sys.stderr)
         raise SystemExit(2) from None
+    same = build.eval_on_train_backgrounds(cfg)
+    if same:
+        print(f"note: {same}", flush=True)
     record = a.video and len(env.observation_shape) == 3
     returns, frames = run_episodes(module, env, a.episodes, record)
     mean, std = float(np.mean(returns)), float(np.std(returns))
@@ -123,6 +126,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         "trained_setting": module.run_config["setting"]["name"], "setting": str(cfg.setting.name),
         "env_step": counters["env_steps"] * counters.get("world_size", 1), "seed": seed,
         "checkpoint": str(a.ckpt), "video": str(video) if video else None,
+        # False: a source_dir without an eval_source_dir, so these are the training backgrounds
+        "held_out_backgrounds": cfg.setting.background is not None and same is None,
     }  # fmt: skip
     print(json.dumps(result))
     return result

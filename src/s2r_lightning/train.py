@@ -221,6 +221,8 @@ def _train(cfg: DictConfig, early: EarlySignals, extra_callbacks: list[L.Callbac
     if int(cfg.steps) % repeat and _process_rank() == 0:
         print(f"note: steps={cfg.steps} is not a multiple of the action repeat ({repeat}): the run stops at "
               f"{int(cfg.steps) // repeat * repeat} env steps", flush=True)
+    if (same := build.eval_on_train_backgrounds(cfg)) and _process_rank() == 0:
+        print(f"note: {same}", flush=True)
     obs_shape = tuple(first_env.observation_shape)
     action_dim = int(np.prod(first_env.action_shape))
     counters = Counters()
