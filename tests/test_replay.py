@@ -321,3 +321,15 @@ def test_nbytes_at_paper_capacity() -> None:
     small = FrameReplayBuffer(capacity=1000, frame_shape=(3, 100, 100), action_dim=6, frame_stack=3)
     per_slot = small.nbytes / 1000  # everything scales with capacity (no fixed arrays)
     assert 30_000 <= per_slot and per_slot * 100_000 <= 3.1e9
+
+
+def test_the_sampler_and_the_warm_up_actions_draw_from_streams_of_their_own() -> None:
+    from s2r_lightning import rng
+
+    actions = rng.generator(7, "random_actions").random(64)
+    indices = rng.generator(7, "replay_sampler").random(64)
+    assert abs(np.corrcoef(actions, indices)[0, 1]) < 0.5  # two default_rng(7) would give 1.0
+    assert np.array_equal(actions, rng.generator(7, "random_actions").random(64))  # one seed, one stream
+    assert not np.array_equal(actions, rng.generator(8, "random_actions").random(64))
+    with pytest.raises(KeyError):
+        rng.generator(7, "no_such_stream")

@@ -13,6 +13,16 @@ from typing import Any
 import numpy as np
 import torch
 
+#: the numpy streams that components own, each derived from the run seed and its own tag: two
+#: default_rng(seed) would be the same stream (the collector's warm-up actions and the replay's
+#: first batch indices were the same bits)
+STREAMS = {"random_actions": 0xAC, "replay_sampler": 0x5A}
+
+
+def generator(seed: int, stream: str) -> np.random.Generator:
+    """The numpy Generator of component `stream` (a key of STREAMS) for `seed`."""
+    return np.random.default_rng(np.random.SeedSequence([seed, STREAMS[stream]]))
+
 
 def capture() -> dict[str, Any]:
     state: dict[str, Any] = {

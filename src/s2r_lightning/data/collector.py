@@ -11,6 +11,7 @@ from typing import Any
 
 import numpy as np
 
+from s2r_lightning import rng
 from s2r_lightning.counters import Counters
 from s2r_lightning.envs.types import Step
 
@@ -39,7 +40,7 @@ class Collector:
         self.buffer = buffer
         self.counters = counters
         self.policy: Policy | None = None
-        self._rng = np.random.default_rng(seed)  # random actions during the init phase
+        self._rng = rng.generator(seed, "random_actions")  # random actions during the init phase
         self._step: Step | None = None
         self._episode_return = 0.0
         self._episode_policy_steps = 0

@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from s2r_lightning import rng
 from s2r_lightning.data.storage import make_storage
 
 #: host bytes of per-slot metadata besides the storage's (episode start, reward, three flags)
@@ -93,7 +94,7 @@ class FrameReplayBuffer:
         self._floor = 0  # oldest trusted slot; raised when a reopened memmap lost older bytes
         self._episode_start = -1  # absolute first slot of the open episode, -1 when none is open
         self._powers = self.discount ** np.arange(self.n_step + 1, dtype=np.float64)
-        self._rng = np.random.default_rng(seed)
+        self._rng = rng.generator(seed, "replay_sampler")
 
     # ------------------------------------------------------------------ writing
     def _check(
