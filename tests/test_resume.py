@@ -9,7 +9,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from helpers import TINY, interrupt_after_first_checkpoint
+from helpers import TINY, interrupt_after_first_checkpoint, killed_and_resumed
 
 from s2r_lightning.compare import first_difference, metric_rows
 
@@ -70,6 +70,17 @@ def test_killed_run_resumes_bit_exact(reference: Reference, tmp_path: Path, sig:
     # same losses, episode and eval returns row for row; same counters and final parameters
     assert first_difference(reference, run_b) is None
     assert len(rows(run_b)) > 10
+
+
+def test_a_checkpoint_between_the_updates_of_one_step_resumes_bit_exact(tmp_path: Path) -> None:
+    # updates_per_step=3: the checkpoint at env step 80 is written after the first of the three
+    # updates of the step that crosses it; the resume makes the other two before stepping on.
+    import torch
+
+    ref, run_b = killed_and_resumed(lambda d, *e: cli(d, "agent.updates_per_step=3", *e), tmp_path)
+    ckpt = torch.load(run_b / "checkpoints" / "step_000000080.ckpt", map_location="cpu", weights_only=False, mmap=True)
+    assert ckpt["counters"]["updates"] % 3 == 1  # written between the updates of a step
+    assert first_difference(ref, run_b) is None
 
 
 def test_resume_refuses_another_config(reference: Path, tmp_path: Path) -> None:

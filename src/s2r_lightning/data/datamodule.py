@@ -54,6 +54,16 @@ class ReplayStream(IterableDataset):
         c = self.collector
         return self.cfg.budget_env_steps // (c.counters.world_size * c.env.action_repeat)
 
+    def owed_updates(self) -> int:
+        """Updates the policy steps taken so far call for and the counters have not made: 0
+        except on a resume from a checkpoint written between the updates of one step. Only the
+        rest of one step is owed: a larger gap means the counts came from another schedule
+        (a resume with allow_config_change), which is not made up for."""
+        counters = self.collector.counters
+        due = max(0, counters.policy_steps - self.cfg.init_steps + 1) * self.cfg.updates_per_step
+        gap = due - counters.updates
+        return gap if 0 < gap < self.cfg.updates_per_step else 0
+
     def __iter__(self) -> Iterator[Any]:
         # Restore the RNG here, at the first next(): Lightning and the DataLoader have finished
         # drawing from the global generators by then, so the run continues bit for bit.
@@ -62,6 +72,11 @@ class ReplayStream(IterableDataset):
             self.pending_rng = None
         c = self.collector
         budget = self.budget_policy_steps()
+        # A checkpoint may fall between the updates of one policy step (updates_per_step > 1:
+        # evaluations and checkpoints fire on the update that crosses their env step): a resume
+        # first makes the updates that step still owes, as the uninterrupted run did.
+        for _ in range(self.owed_updates()):
+            yield c.buffer.sample(self.cfg.batch_size)
         while c.counters.policy_steps < budget:
             c.step(random_action=c.counters.policy_steps < self.cfg.init_steps)
             if c.counters.policy_steps >= self.cfg.init_steps:
