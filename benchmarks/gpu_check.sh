@@ -5,6 +5,7 @@
 # Usage on a CUDA machine, from the repository root:
 #   bash benchmarks/gpu_check.sh            # writes gpu_check.md (and .json) to $OUT or ./runs/gpu_check
 #   bash benchmarks/gpu_check.sh --record   # also appends the markdown block to docs/benchmarks.md
+#   bash benchmarks/gpu_check.sh --quick    # 2k env steps of S2R: the pipeline only (never recorded)
 # On the lent device machines (torch and lightning installed, dm-control / mujoco / hydra not):
 # carry wheels in .whl/ (see the device README); they are installed to /tmp/site when present.
 # EGL / OpenGL libraries carried as .gl/*.deb are unpacked first when present. The run
@@ -16,7 +17,14 @@
 #   bash benchmarks/gpu_check.sh
 set -euo pipefail
 cd "$(dirname "$0")/.."
-RECORD=0; [ "${1:-}" = "--record" ] && RECORD=1
+RECORD=0; QUICK=0
+for arg in "$@"; do
+  case "$arg" in
+    --record) RECORD=1 ;;
+    --quick) QUICK=1 ;;  # 2k env steps of S2R instead of 20k: the pipeline, not a figure to record
+    *) echo "gpu_check.sh: unknown argument '$arg'; allowed: --record, --quick" >&2; exit 2 ;;
+  esac
+done
 OUT_DIR="${OUT:-runs/gpu_check}"
 if [ -n "${OUT:-}" ]; then RUNS="${GPU_CHECK_RUNS:-${TMPDIR:-/tmp}/s2r_gpu_check}"; else RUNS="${GPU_CHECK_RUNS:-$OUT_DIR}"; fi
 mkdir -p "$OUT_DIR" "$RUNS"
@@ -38,7 +46,8 @@ if ! "$PY" -c "import s2r_lightning.callbacks" 2>/dev/null; then
   export PYTHONPATH="/tmp/s2r_site:${PYTHONPATH:-}"
 fi
 ACCEL="${GPU_CHECK_ACCELERATOR:-gpu}"
-STEPS="${GPU_CHECK_STEPS:-20000}"
+# --quick: 2k env steps after 100 random policy steps (the default 1000 would fill all of them)
+if [ "$QUICK" = 1 ]; then STEPS="${GPU_CHECK_STEPS:-2000}"; RECORD=0; QUICK_ARGS=(agent.init_steps=100); else STEPS="${GPU_CHECK_STEPS:-20000}"; QUICK_ARGS=(); fi
 if [ "$ACCEL" = gpu ]; then
   "$PY" -c "import torch; assert torch.cuda.is_available(), 'no CUDA device'; print('device:', torch.cuda.get_device_name(0))"
 else
@@ -51,7 +60,7 @@ t0=$(date +%s)
 "$PY" -m s2r_lightning.train preset=smoke agent=s2r "${COMMON[@]}" run_dir="$RUNS/smoke"
 t1=$(date +%s)
 "$PY" -m s2r_lightning.train task=cup_catch agent=s2r steps="$STEPS" eval.every=$((STEPS / 2)) eval.episodes=5 \
-  checkpoint.every="$STEPS" logger.log_every=$(( STEPS / 80 > 1 ? STEPS / 80 : 1 )) "${COMMON[@]}" "${EXTRA[@]}" \
+  checkpoint.every="$STEPS" logger.log_every=$(( STEPS / 80 > 1 ? STEPS / 80 : 1 )) "${COMMON[@]}" "${QUICK_ARGS[@]}" "${EXTRA[@]}" \
   run_dir="$RUNS/s2r_cup_catch_20k"
 t2=$(date +%s)
 if [ "$RUNS" != "$OUT_DIR" ]; then

@@ -23,9 +23,9 @@ image_size: null             # render size override for this agent (null: env.im
 # SAC optimisation
 discount: 0.99               # gamma
 init_temperature: 0.1        # initial alpha
-actor_lr: 1.0e-3
+actor_lr: 1.0e-3             # Adam lr of the actor (cheetah_run: 2e-4 for the agents on RAD's settings)
 actor_beta: 0.9              # Adam beta1 of the actor
-critic_lr: 1.0e-3
+critic_lr: 1.0e-3            # Adam lr of the critic and the encoder through it (cheetah_run: as actor_lr)
 critic_beta: 0.9             # Adam beta1 of the critic (and of the encoder through it)
 alpha_lr: 1.0e-4             # temperature learning rate
 alpha_beta: 0.5              # Adam beta1 of the temperature
