@@ -43,14 +43,29 @@ TASKS ?= $(TASK)
 AGENTS ?= $(AGENT)
 SEEDS ?= 1-3
 LAUNCHER ?= basic
-# SEEDS=1-5 -> range(1,6); SEEDS=1,4,7 as is
-SEED_SWEEP = $(shell echo "$(SEEDS)" | awk -F- '{ if (NF == 2) print "range(" $$1 "," $$2 + 1 ")"; else print $$0 }')
+# SEEDS: comma-separated seeds and ranges, SEEDS=1-5 or SEEDS=1,3-5,9 -> 1,2,3,4,5 / 1,3,4,5,9
+# (duplicates dropped); anything else -> BAD, refused by the sweep recipe
+SEED_SWEEP = $(shell awk -v s='$(SEEDS)' 'BEGIN { n = split(s, it, ","); bad = (n == 0); out = ""; \
+	for (i = 1; i <= n; i++) { lo = it[i]; hi = it[i]; \
+		if (it[i] ~ /^[0-9]+-[0-9]+$$/) { split(it[i], ab, "-"); lo = ab[1]; hi = ab[2] } \
+		else if (it[i] !~ /^[0-9]+$$/) { bad = 1; break } \
+		if (hi + 0 < lo + 0) { bad = 1; break } \
+		for (k = lo + 0; k <= hi + 0; k++) if (!(k in seen)) { seen[k] = 1; out = out (out == "" ? "" : ",") k } } \
+	print (bad ? "BAD" : out) }')
 # LAUNCHER=local runs every job at once on this machine: each sees GPUS GPUs (default: this
 # machine's, from nvidia-smi; 0 without one) and uses the launcher's cpus_per_task threads.
+# A CUDA_VISIBLE_DEVICES of the caller's is kept to: its GPUs are counted and handed on.
+comma := ,
+ifneq ($(filter environment command,$(origin CUDA_VISIBLE_DEVICES)),)
+GPUS ?= $(words $(subst $(comma), ,$(CUDA_VISIBLE_DEVICES)))
+VISIBLE_ENV = S2R_LOCAL_VISIBLE=$(CUDA_VISIBLE_DEVICES)
+else
 GPUS ?= $(shell nvidia-smi -L 2>/dev/null | grep -c '^GPU ')
-LOCAL_ENV = $(if $(filter local,$(LAUNCHER)),S2R_LOCAL_GPUS=$(GPUS))
+endif
+LOCAL_ENV = $(if $(filter local,$(LAUNCHER)),S2R_LOCAL_GPUS=$(GPUS) $(VISIBLE_ENV))
 LOCAL_ARGS = $(if $(filter local,$(LAUNCHER)),'trainer.threads=$${hydra:launcher.cpus_per_task}')
 sweep: $(STAMP) ## one run per task x agent x seed: make sweep TASKS=cup_catch,walker_walk AGENTS=s2r,rad SEEDS=1-5 [LAUNCHER=local|slurm] [GPUS=] [STEPS=]
+	@if [ "$(SEED_SWEEP)" = BAD ]; then echo "error: SEEDS='$(SEEDS)' is invalid; allowed: seeds and ranges N-M (M >= N) separated by commas, e.g. 1-5 or 1,3-5,9" >&2; exit 2; fi
 	$(LOCAL_ENV) $(PY) -m s2r_lightning.train -m task=$(TASKS) agent=$(AGENTS) "seed=$(SEED_SWEEP)" setting=$(SETTING) resume=auto \
 		$(if $(filter-out basic,$(LAUNCHER)),hydra/launcher=$(LAUNCHER)) $(LOCAL_ARGS) $(if $(STEPS),steps=$(STEPS)) $(ARGS)
 

@@ -82,7 +82,8 @@ def make_sweep_line(*variables: str) -> str:
     out = subprocess.run(["make", "-n", "-s", "-C", str(repo), "sweep", *variables, "STAMP="],
                          capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr
-    return " ".join(out.stdout.replace("\\\n", " ").split())
+    lines = out.stdout.replace("\\\n", " ").splitlines()  # the SEEDS check, then the command
+    return " ".join(next(line for line in lines if "s2r_lightning.train" in line).split())
 
 
 def test_make_sweep_local_passes_the_gpu_count_and_the_threads() -> None:
@@ -104,9 +105,19 @@ def test_make_sweep_turns_a_seed_range_into_hydra_syntax(tmp_path: Path) -> None
     out = subprocess.run(["make", "-n", "-s", "-C", str(repo), "sweep", "TASKS=cup_catch,walker_walk", "AGENTS=s2r,rad",
                           "SEEDS=1-5", "LAUNCHER=slurm", "STAMP="], capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr
-    line = " ".join(out.stdout.replace("\\\n", " ").split())
-    for part in ("-m", "task=cup_catch,walker_walk", "agent=s2r,rad", "seed=range(1,6)", "hydra/launcher=slurm", "resume=auto"):
+    line = " ".join(next(x for x in out.stdout.replace("\\\n", " ").splitlines() if "s2r_lightning.train" in x).split())
+    for part in ("-m", "task=cup_catch,walker_walk", "agent=s2r,rad", "seed=1,2,3,4,5", "hydra/launcher=slurm", "resume=auto"):
         assert part in line
+    assert '"seed=1,3,4,5,9"' in make_sweep_line("SEEDS=1,3-5,9,4")  # ranges among seeds, duplicates once
+
+
+@pytest.mark.parametrize("seeds", ["5-1", "1-", "a", "1,,2", "1-3-5", ""])
+def test_make_sweep_refuses_seeds_it_cannot_read(seeds: str) -> None:
+    repo = Path(__file__).resolve().parents[1]
+    out = subprocess.run(["make", "-s", "-C", str(repo), "sweep", f"SEEDS={seeds}", "STAMP="],
+                         capture_output=True, text=True, timeout=60)
+    assert out.returncode != 0 and f"error: SEEDS='{seeds}' is invalid; allowed: seeds and ranges" in out.stderr
+    assert "s2r_lightning.train" not in out.stdout  # nothing started
 
 
 @pytest.mark.parametrize(("visible", "devices", "job", "expected"), [
@@ -137,3 +148,19 @@ def test_pinning_narrows_cuda_visible_devices_only_for_a_count_of_devices() -> N
         assert pin_local_sweep_job(OmegaConf.create({"trainer": {"devices": devices}}), environ, job_num=1) is None
         assert environ == {"CUDA_VISIBLE_DEVICES": "0,1"}
     assert pin_local_sweep_job(cfg, {"CUDA_VISIBLE_DEVICES": "0,1"}) is None  # not a job of a local sweep
+
+
+def test_a_sweep_started_on_some_gpus_keeps_to_them() -> None:
+    from s2r_lightning.sweep_gpus import pin_local_sweep_job
+
+    # the caller's CUDA_VISIBLE_DEVICES=2,3: submitit shows each job 0,1, which mean GPUs 2 and 3
+    cfg = OmegaConf.create({"trainer": {"devices": 1}})
+    environ = {"CUDA_VISIBLE_DEVICES": "0,1", "S2R_LOCAL_VISIBLE": "2,3"}
+    assert pin_local_sweep_job(cfg, environ, job_num=1) == (
+        "[sweep] job 1 trains on GPU 3 of 0,1 (CUDA_VISIBLE_DEVICES; trainer.devices=1)")
+    assert environ["CUDA_VISIBLE_DEVICES"] == "3"
+    environ = {"CUDA_VISIBLE_DEVICES": "0,1", "S2R_LOCAL_VISIBLE": "2,3"}  # devices=auto: both of them
+    assert pin_local_sweep_job(OmegaConf.create({"trainer": {"devices": "auto"}}), environ, job_num=0) is not None
+    assert environ["CUDA_VISIBLE_DEVICES"] == "2,3"
+    line = make_sweep_line("LAUNCHER=local", "CUDA_VISIBLE_DEVICES=5,7")
+    assert line.startswith("S2R_LOCAL_GPUS=2 S2R_LOCAL_VISIBLE=5,7 ")
