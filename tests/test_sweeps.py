@@ -164,3 +164,41 @@ def test_a_sweep_started_on_some_gpus_keeps_to_them() -> None:
     assert environ["CUDA_VISIBLE_DEVICES"] == "2,3"
     line = make_sweep_line("LAUNCHER=local", "CUDA_VISIBLE_DEVICES=5,7")
     assert line.startswith("S2R_LOCAL_GPUS=2 S2R_LOCAL_VISIBLE=5,7 ")
+
+
+def test_a_failing_job_does_not_end_the_sweep_and_the_sweep_says_so(tmp_path: Path) -> None:
+    # job 0 is refused at run time (no episodes to evaluate), job 1 still runs to its end
+    proc = sweep(tmp_path, "eval.episodes=0,1")
+    assert proc.returncode == 2, proc.stderr[-2000:]
+    last = proc.stderr.strip().splitlines()[-1]
+    assert last.startswith("error: sweep: 1 job(s) failed, the others ran: #0 (") and "eval.episodes=0" in last
+    assert "Traceback" not in proc.stderr
+    dirs = run_dirs(tmp_path / "runs")
+    assert any((d / "checkpoints" / "last.ckpt").is_file() and "eval.episodes=1" in d.name for d in dirs)
+    assert not list((tmp_path / "runs" / "_sweeps").glob(".failed_jobs.*"))  # read and removed
+
+
+@pytest.mark.parametrize("sig", ["SIGINT", "SIGTERM"])
+def test_a_stop_signal_ends_a_sweep_of_the_basic_launcher(tmp_path: Path, sig: str) -> None:
+    import signal
+    import time
+
+    cmd = [sys.executable, "-m", "s2r_lightning.train", "-m", *TINY_SWEEP, "seed=1,2", "steps=4000",
+           "checkpoint.every=96", "env.episode_length=48"]
+    proc = subprocess.Popen(cmd, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 240
+    while not list((tmp_path / "runs").rglob("step_*.ckpt")) and proc.poll() is None and time.time() < deadline:
+        time.sleep(0.05)
+    proc.send_signal(getattr(signal, sig))
+    out, err = proc.communicate(timeout=240)
+    assert proc.returncode == 0, err[-2000:]
+    assert f"[sweep] stopped by {sig} in job 0: the sweep ends here" in out
+    assert [d.parent.name for d in run_dirs(tmp_path / "runs")] == ["seed_1"]  # job 1 never started
+
+
+def test_an_unknown_launcher_is_one_line() -> None:
+    proc = subprocess.run([sys.executable, "-m", "s2r_lightning.train", "-m", "hydra/launcher=lcoal", "preset=smoke"],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2
+    assert proc.stderr.strip() == ("error: hydra/launcher='lcoal' is not a known option; allowed: basic, local, slurm, "
+                                   "submitit_local, submitit_slurm")

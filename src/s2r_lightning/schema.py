@@ -360,6 +360,18 @@ def composition_error(err: BaseException) -> Exception | None:
     return None
 
 
+def missing_option_error(err: BaseException) -> Exception | None:
+    """The one-line ConfigError for Hydra's "Could not find 'GROUP/NAME'" (a group option with no
+    config, e.g. hydra/launcher=lcoal), naming the options it lists; None for anything else."""
+    text = str(err)
+    found = re.search(r"Could not find '([^']+)/([^'/]+)'", text)
+    listed = re.search(r"Available options in '([^']+)':\n((?:\t.*\n?)+)", text)
+    if found is None or listed is None or listed.group(1) != found.group(1):
+        return None
+    options = [o.strip() for o in listed.group(2).splitlines() if o.strip()]
+    return ConfigError(f"{found.group(1)}={found.group(2)!r} is not a known option; allowed: {', '.join(options)}")
+
+
 def _show(value: Any) -> str:
     """A value as the command line writes it (null, true, 'abc', 1.5)."""
     if value is None or isinstance(value, bool):

@@ -8,6 +8,7 @@
 from __future__ import annotations
 
 import logging
+import signal
 import sys
 import warnings
 from collections.abc import Sequence
@@ -17,9 +18,10 @@ from typing import Any
 import lightning as L
 import numpy as np
 from lightning.pytorch.callbacks import ModelCheckpoint
+from lightning.pytorch.utilities.exceptions import SIGTERMException
 from omegaconf import DictConfig, OmegaConf
 
-from s2r_lightning import build, precision, rundir, sweep_gpus, threads
+from s2r_lightning import build, precision, rundir, sweep_gpus, sweep_jobs, threads
 from s2r_lightning.callbacks import (
     EnvStepCheckpoint,
     EnvStepProgress,
@@ -43,7 +45,7 @@ from s2r_lightning.data.datamodule import EnvDataModule, StreamConfig
 from s2r_lightning.envs.rendering import GLBackendError
 from s2r_lightning.errors import ResourceError
 from s2r_lightning.metrics_log import NonFiniteLossError
-from s2r_lightning.schema import composition_error
+from s2r_lightning.schema import composition_error, missing_option_error
 
 #: run-directory locks held by this process (released by the kernel when it exits)
 _LOCKS: list[rundir.RunDirLock] = []
@@ -304,8 +306,9 @@ def _train(cfg: DictConfig, early: EarlySignals, extra_callbacks: list[L.Callbac
         trainer.fit(module, datamodule=datamodule, ckpt_path=str(ckpt_path) if ckpt_path else None,
                     weights_only=False)
     final = evaluation.history[-1]["mean"] if evaluation.history else None
+    stopped_by = graceful.received if graceful.received is not None else early.received
     return {"counters": counters.state_dict(), "eval": evaluation.history, "run_dir": str(run_dir),
-            "final_return": final}
+            "final_return": final, "stopped_by": stopped_by}
 
 
 def nonfinite_message(err: Exception, run_dir: Path) -> str:
@@ -326,16 +329,28 @@ def _hydra_entry() -> None:
         if notice:
             print(notice, flush=True)
         try:
-            return train(cfg)["final_return"]
+            result = train(cfg)
+        except SIGTERMException:  # Lightning's exit after a SIGTERM stop (checkpoint written)
+            stop = sweep_jobs.ends_sweep_on_stop(signal.SIGTERM)
+            if stop:
+                print(stop, flush=True)
+            raise
         except (ConfigError, GLBackendError) as err:  # inside Hydra's job: report as one line, exit 2
-            print(f"error: {err}", file=sys.stderr)
-            raise SystemExit(2) from None
+            code, line = 2, f"error: {err}"
         except NonFiniteLossError as err:  # the last good checkpoint is left as it was
-            print(nonfinite_message(err, Path(cfg.run_dir)), file=sys.stderr)
-            raise SystemExit(1) from None
+            code, line = 1, nonfinite_message(err, Path(cfg.run_dir))
         except ResourceError as err:  # disk full: named path, space needed, what is intact
-            print(f"error: {err}", file=sys.stderr)
-            raise SystemExit(1) from None
+            code, line = 1, f"error: {err}"
+        else:
+            stop = sweep_jobs.ends_sweep_on_stop(result["stopped_by"])
+            if stop:
+                print(stop, flush=True)
+                raise SystemExit(0)  # as a single run's clean stop; the jobs after it never start
+            return result["final_return"]
+        print(line, file=sys.stderr, flush=True)
+        if sweep_jobs.record_failure(code, line):
+            return None  # a sweep's job: the other jobs run; the sweep's exit says it failed
+        raise SystemExit(code)
 
     # Hydra reports a composition error itself (several lines, exit 1) in run_and_report, before
     # any task runs: the schema's type and key errors become one line and exit 2 instead, for a
@@ -350,7 +365,7 @@ def _hydra_entry() -> None:
             try:
                 return func()
             except ConfigCompositionException as err:
-                config_err = composition_error(err)
+                config_err = composition_error(err) or missing_option_error(err)
                 if config_err is None:
                     raise
                 print(f"error: {config_err}", file=sys.stderr)
@@ -359,10 +374,16 @@ def _hydra_entry() -> None:
         return report(composed)
 
     hydra_utils.run_and_report = run_and_report
+    failures = sweep_jobs.start(sys.argv[1:])
     try:
         _main()
     finally:
         hydra_utils.run_and_report = report
+        failed = sweep_jobs.finish(failures)
+        if failed is not None:
+            print(failed[1], file=sys.stderr, flush=True)
+            if sys.exc_info()[1] is None or isinstance(sys.exc_info()[1], SystemExit):
+                raise SystemExit(failed[0])  # else the error on its way out keeps its own report
 
 
 def main() -> None:

@@ -1,0 +1,84 @@
+"""How the jobs of a -m sweep report a failure without ending the others.
+
+A job's own error (a config refused at run time, a non-finite loss, a full disk) is printed as
+one line and, inside a sweep, recorded in a file named by S2R_SWEEP_FAILURES instead of ending the
+process: Hydra's launcher then runs (or, with submitit, awaits) every other job, and the sweep
+exits non-zero at the end with one line naming each failed job. A stop signal (Ctrl+C, SIGTERM)
+ends a sweep of the basic launcher, which runs its jobs one after the other in this process:
+its job has checkpointed, and the same command resumes every job (resume=auto).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import time
+from pathlib import Path
+from typing import Any
+
+FAILURES_ENV = "S2R_SWEEP_FAILURES"
+MULTIRUN_FLAGS = ("-m", "--multirun")
+
+
+def _job() -> Any | None:
+    """Hydra's config of this job when it is a job of a -m sweep, else None."""
+    from hydra.core.hydra_config import HydraConfig
+    from hydra.types import RunMode
+
+    if not HydraConfig.initialized():
+        return None
+    hc = HydraConfig.get()
+    return hc if hc.mode == RunMode.MULTIRUN else None
+
+
+def record_failure(code: int, line: str, environ: dict[str, str] | os._Environ[str] = os.environ) -> bool:
+    """Inside a sweep started by `start`: append this job's failure (exit `code`, the one-line
+    error) to the sweep's failures file and return True (the job then returns instead of
+    exiting). Outside one: False."""
+    hc, path = _job(), environ.get(FAILURES_ENV)
+    if hc is None or not path:
+        return False
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    entry = {"job": int(hc.job.num), "overrides": " ".join(hc.overrides.task), "code": code, "error": line}
+    with open(path, "a") as f:  # one short line per failed job: appends from several processes
+        f.write(json.dumps(entry) + "\n")
+    return True
+
+
+def ends_sweep_on_stop(stopped_by: int | None) -> str | None:
+    """For a job of the basic launcher stopped by a signal: the line that says the sweep ends
+    there; None otherwise (not stopped, not a sweep, or a launcher whose jobs are processes of
+    their own)."""
+    hc = _job()
+    if stopped_by is None or hc is None or not str(hc.launcher.get("_target_", "")).endswith("BasicLauncher"):
+        return None
+    name = signal.Signals(stopped_by).name
+    return (f"[sweep] stopped by {name} in job {int(hc.job.num)}: the sweep ends here; the same command "
+            "continues every job from its checkpoint (resume=auto)")
+
+
+def start(argv: list[str], environ: dict[str, str] | os._Environ[str] = os.environ) -> Path | None:
+    """For a -m sweep, name its failures file (created only when a job fails) in the environment
+    its jobs inherit; None for a single run."""
+    if not any(a in MULTIRUN_FLAGS for a in argv) or environ.get(FAILURES_ENV):
+        return None
+    path = Path.cwd() / "runs" / "_sweeps" / f".failed_jobs.{os.getpid()}.{time.time_ns()}"
+    environ[FAILURES_ENV] = str(path)
+    return path
+
+
+def finish(path: Path | None, environ: dict[str, str] | os._Environ[str] = os.environ) -> tuple[int, str] | None:
+    """After the sweep: (the highest exit code of its failed jobs, one line naming them), or None
+    when none failed (or a single run). The failures file is removed."""
+    if path is None:
+        return None
+    environ.pop(FAILURES_ENV, None)
+    if not path.is_file():
+        return None
+    entries = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+    path.unlink()
+    if not entries:
+        return None
+    jobs = "; ".join(f"#{e['job']} ({e['overrides']}): {e['error'].removeprefix('error: ')}" for e in entries)
+    return max(int(e["code"]) for e in entries), f"error: sweep: {len(entries)} job(s) failed, the others ran: {jobs}"
