@@ -62,10 +62,13 @@ VISIBLE_ENV = S2R_LOCAL_VISIBLE=$(CUDA_VISIBLE_DEVICES)
 else
 GPUS ?= $(shell nvidia-smi -L 2>/dev/null | grep -c '^GPU ')
 endif
+# jobs of the sweep (tasks x agents x seeds), for the LAUNCHER=local note on cores
+SWEEP_SIZE = $(shell echo $$(( $(words $(subst $(comma), ,$(TASKS))) * $(words $(subst $(comma), ,$(AGENTS))) * $(words $(subst $(comma), ,$(SEED_SWEEP))) )))
 LOCAL_ENV = $(if $(filter local,$(LAUNCHER)),S2R_LOCAL_GPUS=$(GPUS) $(VISIBLE_ENV))
 LOCAL_ARGS = $(if $(filter local,$(LAUNCHER)),'trainer.threads=$${hydra:launcher.cpus_per_task}')
 sweep: $(STAMP) ## one run per task x agent x seed: make sweep TASKS=cup_catch,walker_walk AGENTS=s2r,rad SEEDS=1-5 [LAUNCHER=local|slurm] [GPUS=] [STEPS=]
 	@if [ "$(SEED_SWEEP)" = BAD ]; then echo "error: SEEDS='$(SEEDS)' is invalid; allowed: seeds and ranges N-M (M >= N) separated by commas, e.g. 1-5 or 1,3-5,9" >&2; exit 2; fi
+	@c=$$(env -u OMP_NUM_THREADS -u OMP_THREAD_LIMIT nproc); if [ "$(LAUNCHER)" = local ] && [ $(SWEEP_SIZE) -gt $$c ]; then echo "note: LAUNCHER=local starts all $(SWEEP_SIZE) jobs at once on $$c cores: each runs about $$(( ($(SWEEP_SIZE) + c - 1) / c ))x slower than alone; the default launcher runs them one after the other" >&2; fi
 	$(LOCAL_ENV) $(PY) -m s2r_lightning.train -m task=$(TASKS) agent=$(AGENTS) "seed=$(SEED_SWEEP)" setting=$(SETTING) resume=auto \
 		$(if $(filter-out basic,$(LAUNCHER)),hydra/launcher=$(LAUNCHER)) $(LOCAL_ARGS) $(if $(STEPS),steps=$(STEPS)) $(ARGS)
 

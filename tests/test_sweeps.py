@@ -202,3 +202,35 @@ def test_an_unknown_launcher_is_one_line() -> None:
     assert proc.returncode == 2
     assert proc.stderr.strip() == ("error: hydra/launcher='lcoal' is not a known option; allowed: basic, local, slurm, "
                                    "submitit_local, submitit_slurm")
+
+
+def test_make_sweep_local_notes_more_jobs_than_cores() -> None:
+    repo, cores = Path(__file__).resolve().parents[1], len(os.sched_getaffinity(0))
+
+    def stderr(seeds: str) -> str:  # PY=true: the recipe runs, the sweep does not
+        out = subprocess.run(["make", "-s", "-C", str(repo), "sweep", "TASKS=cup_catch", "AGENTS=rad", f"SEEDS={seeds}",
+                              "LAUNCHER=local", "GPUS=0", "PY=true", "STAMP="], capture_output=True, text=True, timeout=60)
+        assert out.returncode == 0, out.stderr
+        return out.stderr
+
+    over = stderr(f"1-{cores + 1}")
+    assert f"starts all {cores + 1} jobs at once on {cores} cores" in over and "2x slower" in over
+    assert "note:" not in stderr(f"1-{cores}")
+
+
+@pytest.mark.parametrize("argv", [["-m", "trainer.threads=1,2"], ["-m", "seed=1,2", "logger=default,quiet"],
+                                  ["-m", "preset=none,smoke", "run_dir=runs/p${s2r_sweep_suffix:}"]])
+def test_sweeping_a_key_the_run_dir_leaves_out_is_refused(argv: list[str]) -> None:
+    from s2r_lightning.config import preprocess_argv
+    from s2r_lightning.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="is swept but is not part of the run directory's path"):
+        preprocess_argv(argv)
+
+
+@pytest.mark.parametrize("argv", [["-m", "trainer.threads=2", "seed=1,2"], ["-m", "trainer.threads=1,2", "run_dir=runs/t/${hydra:job.num}"],
+                                  ["-m", "agent.batch_size=128,256"]])
+def test_a_sweep_whose_jobs_get_their_own_folders_passes(argv: list[str]) -> None:
+    from s2r_lightning.config import preprocess_argv
+
+    assert preprocess_argv(argv)[-1] == argv[-1]

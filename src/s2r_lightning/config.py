@@ -204,6 +204,10 @@ def check_sweep_run_dir(argv: Sequence[str]) -> None:
     if not ({"-m", "--multirun"} & flags or any(o.key_or_group == "hydra.mode" and o.value() == "MULTIRUN" for o in parsed)):
         return
     run_dirs = [o for o in parsed if o.key_or_group == "run_dir" and not o.is_delete()]
+    named_by_suffix = not run_dirs or ("s2r_sweep_suffix" in str(run_dirs[-1].input_line)
+                                       and "hydra:job.num" not in str(run_dirs[-1].input_line))
+    if named_by_suffix:
+        _check_swept_keys_outside_path(parsed)
     if not run_dirs or "${" in str(run_dirs[-1].input_line):
         return
     run_dir = run_dirs[-1]
@@ -234,6 +238,37 @@ def check_sweep_run_dir(argv: Sequence[str]) -> None:
     jobs = "more" if per_dir is None else str(len(values) * per_dir)
     raise ConfigError(f"run_dir={run_dir.input_line.partition('=')[2]} gives {len(set(values))} folder(s) to {jobs} jobs of "
                       f"this -m sweep (jobs would share a folder and find each other's runs there); {tail}")
+
+
+#: keys the default run_dir holds in its path (the rest of the excluded keys are left out of it)
+PATH_KEYS = ("task", "agent", "setting", "seed", "run_dir")
+
+
+def _keys_outside_path() -> list[str]:
+    """Keys of train.yaml's override_dirname exclude_keys that the default run_dir path does not
+    hold either (logger, preset, trainer.threads, resume): a job's folder does not show them."""
+    cfg = OmegaConf.load(CONF_DIR / "train.yaml")
+    excluded = OmegaConf.select(cfg, "hydra.job.config.override_dirname.exclude_keys", default=[]) or []
+    return [str(k) for k in excluded if k not in PATH_KEYS and not str(k).startswith("hydra")]
+
+
+def _check_swept_keys_outside_path(parsed: Sequence[Any]) -> None:
+    """ConfigError when a sweep gives several values to a key its run directories leave out: every
+    value's job would land in one folder and resume (or refuse) the others' run."""
+    from hydra.errors import HydraException
+
+    outside = _keys_outside_path()
+    for o in parsed:
+        if o.key_or_group not in outside or not o.is_sweep_override():
+            continue
+        try:
+            values = set(o.sweep_string_iterator())
+        except HydraException:  # an interval: always several values
+            values = {"", " "}
+        if len(values) > 1:
+            raise ConfigError(f"{o.input_line}: {o.key_or_group} is swept but is not part of the run directory's path, so "
+                              "its jobs would share one folder; allowed: one value per sweep, or a run_dir that tells "
+                              "the jobs apart (e.g. run_dir=runs/mine/${hydra:job.num})")
 
 
 #: seeds go to numpy's legacy RandomState (dm_control tasks): below 2**32, derived ones too
