@@ -15,7 +15,10 @@ that was paused when its campaign died is continued by the restart, so it can ch
 exit). One campaign runs per root: a second start under the same root is refused. Killed any
 number of times, a job loses at most the env steps since its last checkpoint. `--stop-after M`
 does the same by itself M minutes after the start (for a machine lent for a known time: leave
-a few minutes for the checkpoint).
+a few minutes for the checkpoint). With a deadline, the next job started is the first in plan
+order expected to finish before it (`expected_seconds`: its own recent rate when it has run here,
+else the fastest rate of this CPU's finished runs of its task, agent, setting and precision in
+the ledger; a job with neither counts as fitting); when none is, the plan's first.
 
 A plan job: `task`, `agent`, `seed` (one or a list), and optionally `setting`, `steps`,
 `precision`, `variant` (a named override set of the plan's `variants:`; part of the job's
@@ -207,6 +210,47 @@ def progress(run_dir: Path) -> int:
     return max(int(steps) if steps else reached(run_dir), checkpoint_step(run_dir))
 
 
+#: a job's expected time is its training time x this (evaluations, start-up, the final checkpoint)
+FIT_MARGIN = 1.1
+
+
+def same_machine(a: dict[str, Any], b: dict[str, Any]) -> bool:
+    """Two `machine.cpu_info()` records of one CPU class: the same model and bf16-relevant flags."""
+    return a.get("model") == b.get("model") and sorted(a.get("flags", [])) == sorted(b.get("flags", []))
+
+
+def expected_seconds(job: Job, root: Path, results: Path, cpu: dict[str, Any]) -> float | None:
+    """Seconds `job` still needs on this machine (CPU `cpu`): the env steps after its newest
+    checkpoint at its own recent training rate (`pace`) when it has trained here, else at the
+    fastest rate of the ledger's finished runs of its task, agent, setting and precision on this CPU
+    class, times FIT_MARGIN; None when neither is known."""
+    run_dir, precision = choose_run_dir(root, job)
+    left = max(0, job.steps - checkpoint_step(run_dir)) if run_dir.is_dir() else job.steps
+    rate = pace(run_dir, job.steps).get("env_steps_per_s") if run_dir.is_dir() else None
+    if rate is None:
+        k = job.key
+        rates = [float(e.meta["env_steps_per_s"]) for e in ledger.entries(results)
+                 if e.meta.get("source") == "run" and e.meta.get("env_steps_per_s")
+                 and (e.meta.get("task"), e.meta.get("agent"), e.meta.get("setting", "default"), e.meta.get("precision"))
+                 == (k.task, k.agent, k.setting, precision)
+                 and same_machine(e.meta.get("machine", {}).get("cpu", {}), cpu)]
+        rate = max(rates, default=None)
+    return None if not rate else left / rate * FIT_MARGIN
+
+
+def fitting_first(jobs: list[Job], root: Path, results: Path, seconds_left: float | None,
+                  cpu: dict[str, Any]) -> tuple[list[Job], list[tuple[Job, float]]]:
+    """(`jobs` with those expected to finish within `seconds_left` first, plan order kept within
+    each part; the (job, expected seconds) put back). No deadline: `jobs` unchanged."""
+    if seconds_left is None:
+        return jobs, []
+    fits, later = [], []
+    for j in jobs:
+        need = expected_seconds(j, root, results, cpu)
+        (fits if need is None or need <= seconds_left else later).append((j, need))
+    return [j for j, _ in fits] + [j for j, _ in later], [(j, n) for j, n in later if n is not None]
+
+
 def choose_run_dir(root: Path, job: Job) -> tuple[Path, str]:
     """(run_dir, precision): an existing start of this job continues in its own precision."""
     if job.precision != "auto":
@@ -352,6 +396,19 @@ class Campaign:
         if self.deadline is not None and not self.stopping and time.monotonic() >= self.deadline:
             self._stop(None, None)
 
+    def _fitting_first(self, pending: list[Job]) -> list[Job]:
+        """`pending` with the jobs expected to finish before --stop-after first (see the module's
+        docstring); says which jobs it passed over and why."""
+        from s2r_lightning.machine import cpu_info
+
+        left = None if self.deadline is None else self.deadline - time.monotonic()
+        order, later = fitting_first(pending, self.root, self.results, left, cpu_info())
+        if later and order[0] is not pending[0] and left is not None:
+            passed = ", ".join(f"{j.name} (~{n / 3600:.1f} h)" for j, n in later if j in pending[:pending.index(order[0])])
+            print(f"[campaign] {left / 3600:.1f} h left before --stop-after: {order[0].name} first; passed over, "
+                  f"expected to take longer here: {passed}", flush=True)
+        return order
+
     def _start(self, job: Job) -> None:
         run_dir, precision = choose_run_dir(self.root, job)
         run_dir.parent.mkdir(parents=True, exist_ok=True)
@@ -484,6 +541,8 @@ class Campaign:
             pending = [j for j in self.jobs if j.state == "pending"]
             if not self.stopping:
                 free = self.slots - len(running)
+                if free > 0 and pending:
+                    pending = self._fitting_first(pending)
                 for j in pending:
                     if free <= 0:
                         break

@@ -334,3 +334,38 @@ def test_the_stop_after_deadline_ends_a_generalisation_in_progress(tmp_path: Pat
     assert c.stopping and time.monotonic() - t0 < 30 and started[0].poll() is not None
     state = json.loads((root / cp.STATE).read_text())
     assert state["evaluating"] == {} and state["run_dirs"] == {}  # not training, not evaluating
+
+
+def test_with_a_deadline_the_first_job_expected_to_finish_goes_first(tmp_path: Path) -> None:
+    cp = load_benchmark("campaign")
+    root, results = tmp_path / "runs", tmp_path / "results"
+    here = {"model": "Some CPU", "flags": ["avx2"]}
+
+    def job(agent: str, seed: int) -> object:
+        return cp.Job(ledger.Key("cartpole_swingup", agent, seed, "default", ""), 100_000, "32-true", [], 10_000, 1, 10_000)
+
+    def entry(seed: int, rate: float, cpu: dict) -> None:  # a finished RAD run of this task
+        d = ledger.Key("cartpole_swingup", "rad", seed).folder(results, "32-true")
+        d.mkdir(parents=True)
+        (d / "run.json").write_text(json.dumps({"source": "run", "task": "cartpole_swingup", "agent": "rad", "seed": seed,
+                                                "setting": "default", "precision": "32-true", "env_steps_per_s": rate,
+                                                "machine": {"cpu": cpu}}))
+
+    entry(1, 10.0, here)                                       # 100k env steps here: ~2.8 h
+    entry(2, 100.0, {"model": "Some CPU", "flags": ["avx2", "avx512f"]})  # another CPU class: not counted
+    rad5, s2r2 = job("rad", 5), job("s2r", 2)
+    assert cp.expected_seconds(rad5, root, results, here) == pytest.approx(100_000 / 10.0 * cp.FIT_MARGIN)
+    assert cp.expected_seconds(s2r2, root, results, here) is None  # no rate known: counts as fitting
+    order, later = cp.fitting_first([rad5, s2r2], root, results, 3600.0, here)
+    assert order == [s2r2, rad5] and [j for j, _ in later] == [rad5]
+    assert cp.fitting_first([rad5, s2r2], root, results, 20_000.0, here)[0] == [rad5, s2r2]
+    assert cp.fitting_first([rad5, s2r2], root, results, None, here)[0] == [rad5, s2r2]  # no deadline: plan order
+
+    # a started job: what is left after its checkpoint, at its own recent rate
+    run = rad5.key.folder(root, "32-true")
+    (run / "checkpoints").mkdir(parents=True)
+    (run / "checkpoints" / "step_90000.ckpt").write_bytes(b"")
+    (run / "metrics.csv").write_text("env_step,updates,perf/env_steps_per_s\n" +
+                                     "".join(f"{s},{s // 8},20.0\n" for s in range(80_000, 90_001, 1000)))
+    assert cp.expected_seconds(rad5, root, results, here) == pytest.approx(10_000 / 20.0 * cp.FIT_MARGIN)
+    assert cp.fitting_first([s2r2, rad5], root, results, 3600.0, here)[0] == [s2r2, rad5]
