@@ -71,7 +71,6 @@ import json
 import os
 import shutil
 import signal
-import statistics
 import subprocess
 import sys
 import time
@@ -222,14 +221,15 @@ def same_machine(a: dict[str, Any], b: dict[str, Any]) -> bool:
 def expected_seconds(job: Job, root: Path, results: Path, cpu: dict[str, Any]) -> float | None:
     """Seconds `job` still needs on this machine (CPU `cpu`): the env steps after its newest
     checkpoint at its own recent training rate (`pace`) when it has trained here, else at the
-    fastest rate of the ledger's finished runs of its task, agent, setting and precision on this CPU
-    class, times FIT_MARGIN; None when neither is known."""
+    fastest training rate of the ledger's finished runs of its task, agent, setting and precision
+    on this CPU class, times FIT_MARGIN; None when neither is known."""
     run_dir, precision = choose_run_dir(root, job)
     left = max(0, job.steps - checkpoint_step(run_dir)) if run_dir.is_dir() else job.steps
     rate = pace(run_dir, job.steps).get("env_steps_per_s") if run_dir.is_dir() else None
     if rate is None:
         k = job.key
-        rates = [float(e.meta["env_steps_per_s"]) for e in ledger.entries(results)
+        # an entry's learning rate where it has one (entries before it: its rate over its wall time)
+        rates = [float(e.meta.get("learning_env_steps_per_s") or e.meta["env_steps_per_s"]) for e in ledger.entries(results)
                  if e.meta.get("source") == "run" and e.meta.get("env_steps_per_s")
                  and (e.meta.get("task"), e.meta.get("agent"), e.meta.get("setting", "default"), e.meta.get("precision"))
                  == (k.task, k.agent, k.setting, precision)
@@ -584,25 +584,18 @@ PACE_WINDOW = 10_000
 
 
 def pace(run_dir: Path, budget: int) -> dict[str, Any]:
-    """The run's last evaluation; its undisturbed training rate, the upper quartile of its log
-    rows' env steps per second over its last PACE_WINDOW env steps of learning (updates > 0: the
-    random-action warm-up runs several times faster; a row that spans a pause or an evaluation
-    is slower, and the quartile leaves them out as long as they are under three quarters of the
-    rows); the hours to `budget` env steps at that rate (evaluations not included)."""
+    """The run's last evaluation; its undisturbed training rate (`ledger.learning_rate` over its
+    last PACE_WINDOW env steps of learning); the hours to `budget` env steps at that rate
+    (evaluations not included)."""
     out: dict[str, Any] = {}
     evals = ledger.eval_rows(run_dir / "eval.csv")
     if evals:
         out["last_eval"] = {"env_step": int(float(evals[-1]["env_step"])),
                             "return": round(float(evals[-1]["return_mean"]), 1)}
-    rows = [(float(r["env_step"]), float(r["perf/env_steps_per_s"])) for r in ledger.csv_rows(run_dir / "metrics.csv")
-            if r.get("perf/env_steps_per_s") and r.get("env_step") and float(r.get("updates") or 0) > 0]
-    if rows:
-        last_step = rows[-1][0]
-        recent = [v for step, v in rows if step >= last_step - PACE_WINDOW]
-        rate = statistics.quantiles(recent, n=4, method="inclusive")[2] if len(recent) > 1 else recent[0]
-        if rate > 0:
-            out["env_steps_per_s"] = round(rate, 2)
-            out["hours_left"] = round(max(0, budget - progress(run_dir)) / rate / 3600, 2)
+    rate = ledger.learning_rate(run_dir / "metrics.csv", PACE_WINDOW)
+    if rate is not None:
+        out["env_steps_per_s"] = round(rate, 2)
+        out["hours_left"] = round(max(0, budget - progress(run_dir)) / rate / 3600, 2)
     return out
 
 

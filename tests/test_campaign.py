@@ -369,3 +369,15 @@ def test_with_a_deadline_the_first_job_expected_to_finish_goes_first(tmp_path: P
                                      "".join(f"{s},{s // 8},20.0\n" for s in range(80_000, 90_001, 1000)))
     assert cp.expected_seconds(rad5, root, results, here) == pytest.approx(10_000 / 20.0 * cp.FIT_MARGIN)
     assert cp.fitting_first([s2r2, rad5], root, results, 3600.0, here)[0] == [s2r2, rad5]
+
+
+def test_the_learning_rate_leaves_out_the_warm_up_and_disturbed_rows(tmp_path: Path) -> None:
+    metrics = tmp_path / "metrics.csv"
+    rows = [(1000, 0, 100.0), (2000, 0, 100.0),                   # random-action warm-up: no updates
+            (3000, 125, 10.0), (4000, 250, 10.0), (5000, 375, 2.0),  # 2.0: a row spanning a pause
+            (6000, 500, 10.0), (7000, 625, 20.0), (8000, 750, 20.0)]
+    metrics.write_text("env_step,updates,perf/env_steps_per_s\n" + "".join(f"{s},{u},{r}\n" for s, u, r in rows))
+    assert ledger.learning_rate(metrics) == pytest.approx(17.5)      # upper quartile of 10, 10, 2, 10, 20, 20
+    assert ledger.learning_rate(metrics, window=1000) == pytest.approx(20.0)  # the last 1000 env steps: 20, 20
+    metrics.write_text("env_step,updates,perf/env_steps_per_s\n1000,0,100.0\n")
+    assert ledger.learning_rate(metrics) is None and ledger.learning_rate(tmp_path / "none.csv") is None

@@ -138,6 +138,23 @@ def max_env_step(metrics: Path) -> float:
     return steps
 
 
+def learning_rate(metrics: Path, window: int | None = None) -> float | None:
+    """A run's undisturbed training rate: the upper quartile of its log rows' env steps per
+    second while learning (updates > 0; the random-action warm-up runs several times faster),
+    over its last `window` env steps of learning (all of them for None). Rows that span a pause,
+    an evaluation or a second job on the cores are slower, and the quartile leaves them out as
+    long as they are under three quarters of the rows. None without such rows."""
+    import statistics
+
+    rows = [(float(r["env_step"]), float(r["perf/env_steps_per_s"])) for r in csv_rows(metrics)
+            if r.get("perf/env_steps_per_s") and r.get("env_step") and float(r.get("updates") or 0) > 0]
+    if not rows:
+        return None
+    recent = [v for step, v in rows if window is None or step >= rows[-1][0] - window]
+    rate = statistics.quantiles(recent, n=4, method="inclusive")[2] if len(recent) > 1 else recent[0]
+    return rate if rate > 0 else None
+
+
 def training_wall(run_dir: Path) -> tuple[float | None, float]:
     """(wall seconds of training summed over resumed segments, the last env step) from a run's
     metrics.csv; (None, 0) without one."""
@@ -180,6 +197,7 @@ def record(run_dir: Path, root: Path, key: Key, *, command: list[str], overrides
         "action_repeat": int(cfg.task.action_repeat or 1), "env_steps": int(float(last["env_step"])),
         "updates": int(float(last["updates"])), "episodes": int(float(last["episodes"])),
         "final_return": float(last["return_mean"]), "wall_s": wall, "env_steps_per_s": rate, "paused_s": paused_s,
+        "learning_env_steps_per_s": learning_rate(run_dir / "metrics.csv"),
         "date": dt.datetime.now(dt.timezone.utc).strftime("%Y-%m-%d"), "git_commit": git_commit(repo),
         "machine": machine(), "command": " ".join(command),
     }
