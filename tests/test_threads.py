@@ -1,4 +1,5 @@
-"""trainer.threads: the value reaches torch; auto divides the process's cores by the jobs sharing them."""
+"""trainer.threads and trainer.matmul_precision: the values reach torch; threads=auto divides the
+process's cores by the jobs sharing them."""
 
 from __future__ import annotations
 
@@ -15,9 +16,10 @@ from s2r_lightning.train import train
 
 @pytest.fixture
 def keep_threads():
-    n = torch.get_num_threads()
+    n, mp = torch.get_num_threads(), torch.get_float32_matmul_precision()
     yield
     torch.set_num_threads(n)
+    torch.set_float32_matmul_precision(mp)
 
 
 def test_auto_is_affinity_cores_over_jobs_sharing(monkeypatch: pytest.MonkeyPatch) -> None:
@@ -43,14 +45,23 @@ def test_bad_values_name_the_field(value: object) -> None:
         validate(cfg)
 
 
-@pytest.mark.parametrize(("value", "sharing", "want"), [(1, None, 1), ("auto", "2", None)])
+@pytest.mark.parametrize(("value", "sharing", "want", "matmul"), [(1, None, 1, "high"), ("auto", "2", None, "medium")])
 def test_the_value_reaches_torch(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, keep_threads: None,
-                                 value: object, sharing: str | None, want: int | None) -> None:
+                                 value: object, sharing: str | None, want: int | None, matmul: str) -> None:
     if sharing is not None:
         monkeypatch.setenv(threads.SHARING_ENV, sharing)
     torch.set_num_threads(3)  # anything else than what the run should set
     cfg = compose_cfg([*TINY, "agent=state_sac", f"run_dir={tmp_path / 'run'}", "steps=80", "eval.episodes=1",
-                       f"trainer.threads={value}"])
+                       f"trainer.threads={value}", f"trainer.matmul_precision={matmul}"])
+    torch.set_float32_matmul_precision("highest")
     train(cfg)
     expected = want if want is not None else max(1, threads.affinity_cores() // 2)
-    assert torch.get_num_threads() == expected
+    assert torch.get_num_threads() == expected and torch.get_float32_matmul_precision() == matmul
+
+
+@pytest.mark.parametrize("value", ["low", "tf32", 1])
+def test_a_bad_matmul_precision_names_the_field(value: object) -> None:
+    cfg = compose_cfg([*TINY, "agent=state_sac"])
+    cfg.trainer.matmul_precision = value
+    with pytest.raises(ConfigError, match="trainer.matmul_precision.*highest, high, medium"):
+        validate(cfg)

@@ -15,7 +15,11 @@ channels_last: null          # NHWC convolutions: null = with bf16-mixed only | 
 # at its first call (10-30 s on a CPU; needs a C++ compiler). On a 2-core AVX2 EPYC in fp32 no
 # mode was faster than eager beyond the run-to-run noise (docs/benchmarks.md); GPUs: not measured.
 compile: "off"             # quoted: YAML 1.1 reads a bare off as false
-deterministic: false         # true: deterministic kernels (bit-exact reruns on the CPU)
+deterministic: false         # true: deterministic kernels (bit-exact reruns on the CPU); false: cuDNN picks its fastest
+                             # convolution algorithms by timing them (cudnn.benchmark) on a GPU
+# fp32 matrix products on GPUs with tensor cores: highest (true fp32) | high (TF32, ~10 bits of
+# mantissa) | medium (bf16 products); torch.set_float32_matmul_precision. No effect on CPUs.
+matmul_precision: highest
 # torch intra-op threads of this process. auto: the cores in its CPU affinity divided by the jobs
 # sharing them (S2R_JOBS_SHARING_CPUS, set by the campaign), at least 1. `make sweep LAUNCHER=local`
 # sets it to the launcher's cpus_per_task. Processes with a thread per core each spin against each

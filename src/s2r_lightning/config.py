@@ -395,4 +395,5 @@ def validate(cfg: DictConfig) -> None:
     check(cfg, "trainer.precision", choice("32-true", "bf16-mixed", "auto"), "32-true, bf16-mixed, auto")
     check(cfg, "trainer.channels_last", lambda v: v is None or isinstance(v, bool), "null, true, false")
     check(cfg, "trainer.compile", choice("off", "encoder", "update"), "off, encoder, update")
+    check(cfg, "trainer.matmul_precision", choice("highest", "high", "medium"), "highest, high, medium")
     check(cfg, "trainer.threads", lambda v: v == "auto" or int_at_least(1)(v), "auto or an integer >= 1 (torch intra-op threads)")

@@ -106,6 +106,7 @@ class TrainerSchema:
     channels_last: bool | None = MISSING
     compile: str = MISSING  # off | encoder | update (s2r_lightning.compilation)
     deterministic: bool = MISSING
+    matmul_precision: str = MISSING  # highest | high | medium
     threads: Any = MISSING  # auto | an integer (OmegaConf 2.3 has no Union): config.validate checks it
 
 

@@ -164,6 +164,8 @@ def _trainer(cfg: DictConfig, callbacks: list[L.Callback], resume_step: int | No
             # Always 32-true for Lightning: the module applies its narrower bf16 policy itself
             # (encoder only, s2r_lightning.precision); Lightning's plugin would autocast the MLPs.
             strategy=_strategy(t), precision="32-true", deterministic=t.deterministic,
+            # cuDNN's autotuner for the fixed-shape convolutions unless reruns must be bit-exact
+            benchmark=not t.deterministic,
             # Lightning's own ModelCheckpoint only where a caller passes one (ours counts env steps)
             logger=loggers or False, callbacks=callbacks,
             enable_checkpointing=any(isinstance(c, ModelCheckpoint) for c in callbacks),
@@ -200,6 +202,9 @@ def _train(cfg: DictConfig, early: EarlySignals, extra_callbacks: list[L.Callbac
         threads.apply(cfg.trainer.threads, local_ranks=_cpu_ranks(cfg.trainer))
     except ValueError as err:  # a bad S2R_JOBS_SHARING_CPUS
         raise ConfigError(str(err)) from None
+    import torch
+
+    torch.set_float32_matmul_precision(str(cfg.trainer.matmul_precision))  # tensor-core GPUs only
     keep_freed_memory()  # CPU updates re-mapped their activations every step (see cpu_alloc.py)
     # No banners (accelerator listings, tips, GL / MuJoCo notices): our progress and eval lines
     # say what a user needs; warnings still show.
