@@ -49,7 +49,7 @@ hydra:
   run:
     dir: .                   # the run directory is run_dir, created by us after validation
   sweep:                     # -m sweeps: Hydra's multirun.yaml goes here, not into the current directory
-    dir: runs/_sweeps/${now:%Y-%m-%d_%H-%M-%S}
+    dir: runs/_sweeps/${now:%Y-%m-%d_%H-%M-%S}-${s2r_pid:}   # the pid: two sweeps started in one second
     subdir: .
   output_subdir: null        # no .hydra/ folder: run_dir/config.yaml holds the resolved config
   job:

@@ -234,3 +234,17 @@ def test_a_sweep_whose_jobs_get_their_own_folders_passes(argv: list[str]) -> Non
     from s2r_lightning.config import preprocess_argv
 
     assert preprocess_argv(argv)[-1] == argv[-1]
+
+
+@pytest.mark.parametrize("launcher", ["local", "slurm"])
+def test_a_sweeps_folder_holds_its_pid_and_its_submitit_logs(launcher: str) -> None:
+    pytest.importorskip("hydra_plugins.hydra_submitit_launcher")
+    from hydra import compose, initialize_config_dir
+
+    from s2r_lightning.config import CONF_DIR
+
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base=None):
+        cfg = compose(config_name="train", overrides=[f"hydra/launcher={launcher}"], return_hydra_config=True)
+    sweep_dir = str(cfg.hydra.sweep.dir)
+    assert re.fullmatch(rf"runs/_sweeps/\d{{4}}-\d\d-\d\d_\d\d-\d\d-\d\d-{os.getpid()}", sweep_dir)  # two in one second
+    assert str(cfg.hydra.launcher.submitit_folder) == f"{sweep_dir}/.submitit/%j"

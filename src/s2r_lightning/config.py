@@ -7,6 +7,7 @@ multi-line listing). `validate` checks the composed config before anything touch
 
 from __future__ import annotations
 
+import os
 import re
 from collections.abc import Sequence
 from pathlib import Path
@@ -55,6 +56,8 @@ def _first_set(value: Any, default: Any) -> Any:
 
 if not OmegaConf.has_resolver("s2r_sweep_suffix"):
     OmegaConf.register_new_resolver("s2r_sweep_suffix", _sweep_suffix)
+if not OmegaConf.has_resolver("s2r_pid"):  # a sweep's folder: two sweeps started in one second
+    OmegaConf.register_new_resolver("s2r_pid", os.getpid)
 if not OmegaConf.has_resolver("s2r_or"):
     OmegaConf.register_new_resolver("s2r_or", _first_set)
 

@@ -10,4 +10,4 @@ timeout_min: 1440
 gpus_per_node: ${oc.env:S2R_LOCAL_GPUS,0}
 cpus_per_task: 1             # what each job may use: `make sweep` sets trainer.threads to it
 tasks_per_node: 1
-submitit_folder: runs/_sweeps/${now:%Y-%m-%d_%H-%M-%S}/.submitit/%j
+submitit_folder: ${hydra.sweep.dir}/.submitit/%j

@@ -13,4 +13,4 @@ gpus_per_node: 1
 cpus_per_task: 8             # rendering + the learner
 mem_gb: 48                   # the paper's replay is ~3 GB per run, plus checkpoint writes
 signal_delay_s: 120          # the SIGUSR2 notice before the time limit
-submitit_folder: runs/_sweeps/${now:%Y-%m-%d_%H-%M-%S}/.submitit/%j
+submitit_folder: ${hydra.sweep.dir}/.submitit/%j
