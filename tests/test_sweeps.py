@@ -248,3 +248,16 @@ def test_a_sweeps_folder_holds_its_pid_and_its_submitit_logs(launcher: str) -> N
     sweep_dir = str(cfg.hydra.sweep.dir)
     assert re.fullmatch(rf"runs/_sweeps/\d{{4}}-\d\d-\d\d_\d\d-\d\d-\d\d-{os.getpid()}", sweep_dir)  # two in one second
     assert str(cfg.hydra.launcher.submitit_folder) == f"{sweep_dir}/.submitit/%j"
+
+
+def test_sweeping_two_agent_files_of_one_name_is_refused(tmp_path: Path) -> None:
+    from s2r_lightning.config import CONF_DIR, preprocess_argv
+    from s2r_lightning.errors import ConfigError
+
+    (tmp_path / "agent").mkdir()
+    mine = (CONF_DIR / "agent" / "s2r.yaml").read_text()  # a copy of s2r's file that keeps its name
+    (tmp_path / "agent" / "mine.yaml").write_text(mine)
+    with pytest.raises(ConfigError, match="'s2r' and 'mine' both have name 's2r'"):
+        preprocess_argv(["-m", "agent=s2r,mine", "--config-dir", str(tmp_path)])
+    (tmp_path / "agent" / "mine.yaml").write_text(mine.replace("\nname: s2r", "\nname: mine", 1))
+    assert "agent=s2r,mine" in preprocess_argv(["-m", "agent=s2r,mine", "--config-dir", str(tmp_path)])

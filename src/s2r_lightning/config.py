@@ -166,6 +166,7 @@ def preprocess_argv(argv: Sequence[str]) -> list[str]:
         if "," in value:  # a -m sweep over group options: each must have its config file
             bad = [v for v in value.split(",") if v not in options]
             if not bad:
+                _check_swept_names(group, value.split(","), config_dir)
                 out.append(arg)
                 continue
             raise ConfigError(f"{group}={value!r}: {', '.join(map(repr, bad))} cannot be swept (no conf/{group}/ file); "
@@ -183,6 +184,23 @@ def preprocess_argv(argv: Sequence[str]) -> list[str]:
                           f"or a file of your own, DIR/{group}/{value}.yaml, with --config-dir DIR")
     check_sweep_run_dir(out)
     return out
+
+
+def _check_swept_names(group: str, options: list[str], config_dir: Path | None) -> None:
+    """ConfigError when two options of a swept group (`agent=s2r,mine`) set the same `name`: the
+    run directory path holds the name, so their jobs would share one folder."""
+    seen: dict[str, str] = {}
+    for option in dict.fromkeys(options):
+        files = [d / group / f"{option}.yaml" for d in ([config_dir] if config_dir else []) + [CONF_DIR]]
+        path = next((f for f in files if f.is_file()), None)
+        name = OmegaConf.load(path).get("name") if path is not None else None
+        if not isinstance(name, str) or "${" in name:  # no literal name: nothing to compare
+            continue
+        if name in seen:
+            raise ConfigError(f"{group}={','.join(options)}: {seen[name]!r} and {option!r} both have name {name!r}, "
+                              f"so their jobs would share one run directory; allowed: {group} files with distinct "
+                              "`name:` values")
+        seen[name] = option
 
 
 def check_sweep_run_dir(argv: Sequence[str]) -> None:
