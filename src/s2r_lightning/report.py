@@ -339,9 +339,11 @@ def summary_lines(summary: dict[str, Any], column: int) -> list[str]:
 
 
 def runs_lines(runs: list[RunRecord]) -> list[str]:
-    """Per ledger run: where its numbers come from, machine, date, wall time and env steps/s."""
-    lines = ["| task / agent / setting | seed | precision | source | env steps | date | machine | wall min | env steps/s |",
-             "|---|---|---|---|---|---|---|---|---|"]
+    """Per ledger run: where its numbers come from, machine, date, wall time, env steps/s over it
+    and while learning (evaluations, pauses and interference left out, where recorded)."""
+    lines = ["| task / agent / setting | seed | precision | source | env steps | date | machine | wall min | env steps/s "
+             "| learning env steps/s |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     unpaused = False
     for r in runs:
         m = r.meta
@@ -349,13 +351,16 @@ def runs_lines(runs: list[RunRecord]) -> list[str]:
             continue
         mach = m.get("machine", {})
         cpu = mach.get("cpu", {})
-        where = mach.get("gpu") or f"{cpu.get('model', '?')}" + (" (AMX)" if "amx_bf16" in cpu.get("flags", []) else "")
+        flags = cpu.get("flags", [])
+        native = " (AMX)" if "amx_bf16" in flags else " (AVX512-BF16)" if "avx512_bf16" in flags else ""
+        where = mach.get("gpu") or f"{cpu.get('model', '?')}{native}"
         wall = f"{m['wall_s'] / 60:.0f}" if m.get("wall_s") else "-"
         rate = f"{m['env_steps_per_s']:.1f}" if m.get("env_steps_per_s") else "-"
+        learning = f"{m['learning_env_steps_per_s']:.1f}" if m.get("learning_env_steps_per_s") else "-"
         if m.get("wall_s") and m.get("source") == "run" and "paused_s" not in m:
             wall, rate, unpaused = wall + " *", rate + " *", True
         lines.append(f"| {r.task} / {r.agent} / {r.setting} | {r.seed} | {r.precision} | {r.source} | {m.get('env_steps', '?')} | "
-                     f"{r.date} | {where} | {wall} | {rate} |")
+                     f"{r.date} | {where} | {wall} | {rate} | {learning} |")
     if unpaused:
         lines += ["", "\\* recorded before the campaign counted its pauses: the wall time includes time the run "
                   "was paused (SIGSTOP), so it overstates the cost."]
