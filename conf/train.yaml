@@ -56,5 +56,8 @@ hydra:
     chdir: false
     config:
       override_dirname:      # what s2r_sweep_suffix appends: the overrides not already in the path
-        # trainer.threads is how fast, not what, a job computes (LAUNCHER=local sets it per job)
-        exclude_keys: [task, agent, setting, seed, run_dir, resume, preset, hydra/launcher, hydra.launcher, logger, trainer.threads]
+        # trainer.threads is how fast, not what, a job computes (LAUNCHER=local sets it per job);
+        # steps / eval.every / checkpoint.every: a later launch with a longer budget or another
+        # cadence resumes the same runs (a sweep over these keys is refused: config.py)
+        exclude_keys: [task, agent, setting, seed, run_dir, resume, preset, hydra/launcher, hydra.launcher, logger, trainer.threads,
+                       steps, eval.every, checkpoint.every]

@@ -30,6 +30,8 @@ def test_a_hyperparameter_sweep_gives_every_job_its_own_run_dir(tmp_path: Path) 
     assert proc.returncode == 0, proc.stderr[-2000:]
     dirs = run_dirs(tmp_path / "runs")
     assert len(dirs) == 2 and {d.name.split(",")[0] for d in dirs} == {"agent.batch_size=8", "agent.batch_size=16"}
+    # the budget and cadence are no part of the path: a later sweep with more steps resumes these runs
+    assert not [d for d in dirs if "steps=" in d.name.replace("init_steps=", "") or "eval.every=" in d.name]
     assert all((d / "checkpoints" / "last.ckpt").is_file() for d in dirs)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["runs"]  # no multirun.yaml or .hydra here
     assert list((tmp_path / "runs" / "_sweeps").glob("*/multirun.yaml"))
@@ -218,7 +220,7 @@ def test_make_sweep_local_notes_more_jobs_than_cores() -> None:
     assert "note:" not in stderr(f"1-{cores}")
 
 
-@pytest.mark.parametrize("argv", [["-m", "trainer.threads=1,2"], ["-m", "seed=1,2", "logger=default,quiet"],
+@pytest.mark.parametrize("argv", [["-m", "trainer.threads=1,2"], ["-m", "seed=1,2", "logger=default,quiet"], ["-m", "steps=1000,2000"],
                                   ["-m", "preset=none,smoke", "run_dir=runs/p${s2r_sweep_suffix:}"]])
 def test_sweeping_a_key_the_run_dir_leaves_out_is_refused(argv: list[str]) -> None:
     from s2r_lightning.config import preprocess_argv
