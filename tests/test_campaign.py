@@ -70,7 +70,8 @@ def test_kill_9_resumes_and_the_ledger_gets_every_job(tmp_path: Path) -> None:
     plan = write_plan(tmp_path / "plan.yaml", jobs)
     root, results = tmp_path / "runs", tmp_path / "results"
     args = ["run", "--plan", str(plan), "--root", str(root), "--results", str(results)]
-    first = root / "cartpole_swingup" / "rad" / "default" / "32-true" / "seed_1"
+    precision = load_benchmark("campaign").machine_precision()  # the plan's `auto`: bf16-mixed where native
+    first = root / "cartpole_swingup" / "rad" / "default" / precision / "seed_1"
     proc = subprocess.Popen(campaign(*args), cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                             env=dict(os.environ, S2R_CAMPAIGN_ROOT=str(root)))
     _wait_for(first / "checkpoints" / "last.ckpt", proc)
@@ -92,7 +93,7 @@ def test_kill_9_resumes_and_the_ledger_gets_every_job(tmp_path: Path) -> None:
 
     out = subprocess.run(campaign(*args), cwd=REPO, capture_output=True, text=True, timeout=600)
     assert out.returncode == 0, out.stdout + out.stderr
-    assert (f"[resume] cartpole_swingup/rad/default/seed_1 (32-true) from its checkpoint at env step {newest} "
+    assert (f"[resume] cartpole_swingup/rad/default/seed_1 ({precision}) from its checkpoint at env step {newest} "
             in out.stdout)
     assert "[start] cartpole_swingup/rad+wide/default/seed_2" in out.stdout
     status = json.loads(out.stdout.strip().splitlines()[-1])
@@ -105,7 +106,7 @@ def test_kill_9_resumes_and_the_ledger_gets_every_job(tmp_path: Path) -> None:
     assert {(e.key.label, e.key.seed) for e in entries} == {("rad", 1), ("rad+wide", 2)}
     for e in entries:
         m = e.meta
-        assert m["source"] == "run" and m["env_steps"] == 240 and m["precision"] == "32-true"
+        assert m["source"] == "run" and m["env_steps"] == 240 and m["precision"] == precision
         assert m["machine"]["cpu"]["model"] and m["machine"]["torch"]
         assert m["wall_s"] > 0 and m["env_steps_per_s"] > 0 and "trainer.threads=auto" in m["command"]
         assert m["jobs_at_a_time"] == 1

@@ -263,3 +263,28 @@ def test_sweeping_two_agent_files_of_one_name_is_refused(tmp_path: Path) -> None
         preprocess_argv(["-m", "agent=s2r,mine", "--config-dir", str(tmp_path)])
     (tmp_path / "agent" / "mine.yaml").write_text(mine.replace("\nname: s2r", "\nname: mine", 1))
     assert "agent=s2r,mine" in preprocess_argv(["-m", "agent=s2r,mine", "--config-dir", str(tmp_path)])
+
+
+def test_sigterm_to_a_local_launcher_job_checkpoints_and_the_sweep_names_it(tmp_path: Path) -> None:
+    pytest.importorskip("hydra_plugins.hydra_submitit_launcher")
+    import time
+
+    cmd = [sys.executable, "-m", "s2r_lightning.train", "-m", *TINY_SWEEP, "hydra/launcher=local", "seed=1",
+           LOCAL_THREADS, "steps=40000", "checkpoint.every=96", "replay.capacity=40000"]
+    proc = subprocess.Popen(cmd, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.time() + 300
+        while not list((tmp_path / "runs").rglob("step_*.ckpt")):  # the job trains: a periodic checkpoint
+            assert proc.poll() is None and time.time() < deadline, proc.communicate()
+            time.sleep(0.2)
+        # the job's own process (submitit's, with the sweep's folder in its command line)
+        subprocess.run(["pkill", "-TERM", "-f", f"submitit.core._submit {tmp_path}"], check=True)
+        out, err = proc.communicate(timeout=300)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, err[-2000:]
+    assert "[sweep] 1 job(s) stopped with a checkpoint before their budget: #0 (" in err and ") by SIGTERM;" in err
+    assert "Traceback" not in err and "UncompletedJobError" not in err
+    (last,) = (tmp_path / "runs").rglob("last.ckpt")
+    assert last.is_file()

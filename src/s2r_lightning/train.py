@@ -339,6 +339,8 @@ def _hydra_entry() -> None:
             stop = sweep_jobs.ends_sweep_on_stop(signal.SIGTERM)
             if stop:
                 print(stop, flush=True)
+            if sweep_jobs.record_stop(signal.SIGTERM):
+                return None  # a local-launcher job: a result for submitit, the stop in the sweep's summary
             raise
         except (ConfigError, GLBackendError) as err:  # inside Hydra's job: report as one line, exit 2
             code, line = 2, f"error: {err}"
@@ -351,6 +353,8 @@ def _hydra_entry() -> None:
             if stop:
                 print(stop, flush=True)
                 raise SystemExit(0)  # as a single run's clean stop; the jobs after it never start
+            if result["stopped_by"] is not None and sweep_jobs.record_stop(result["stopped_by"]):
+                return None  # stopped short of its budget: no final return for a sweeper to read
             return result["final_return"]
         print(line, file=sys.stderr, flush=True)
         if sweep_jobs.record_failure(code, line):
