@@ -18,7 +18,8 @@ does the same by itself M minutes after the start (for a machine lent for a know
 a few minutes for the checkpoint). With a deadline, the next job started is the first in plan
 order expected to finish before it (`expected_seconds`: its own recent rate when it has run here,
 else the fastest rate of this CPU's finished runs of its task, agent, setting and precision in
-the ledger; a job with neither counts as fitting); when none is, the plan's first.
+the ledger, else another agent's rate here scaled by the two agents' ratio on another CPU; a job
+with none of these counts as fitting); when none is, the plan's first.
 
 A plan job: `task`, `agent`, `seed` (one or a list), and optionally `setting`, `steps`,
 `precision`, `variant` (a named override set of the plan's `variants:`; part of the job's
@@ -213,28 +214,51 @@ def progress(run_dir: Path) -> int:
 FIT_MARGIN = 1.1
 
 
-def same_machine(a: dict[str, Any], b: dict[str, Any]) -> bool:
-    """Two `machine.cpu_info()` records of one CPU class: the same model and bf16-relevant flags."""
-    return a.get("model") == b.get("model") and sorted(a.get("flags", [])) == sorted(b.get("flags", []))
+def _ledger_rates(results: Path, task: str, setting: str) -> dict[tuple[str, str, tuple[str, ...]], dict[str, float]]:
+    """{(precision, CPU model, CPU flags): {agent: its fastest training rate}} over the ledger's
+    finished runs of `task` in `setting`: an entry's learning rate where it has one (entries before
+    it: its rate over its wall time)."""
+    out: dict[tuple[str, str, tuple[str, ...]], dict[str, float]] = {}
+    for e in ledger.entries(results):
+        m = e.meta
+        if m.get("source") != "run" or not m.get("env_steps_per_s") or (m.get("task"), m.get("setting", "default")) != (task, setting):
+            continue
+        cpu = m.get("machine", {}).get("cpu", {})
+        group = out.setdefault((str(m.get("precision")), str(cpu.get("model")), tuple(sorted(cpu.get("flags", [])))), {})
+        rate = float(m.get("learning_env_steps_per_s") or m["env_steps_per_s"])
+        group[m["agent"]] = max(group.get(m["agent"], 0.0), rate)
+    return out
+
+
+def ledger_rate(job: Job, precision: str, results: Path, cpu: dict[str, Any]) -> float | None:
+    """The training rate `job` should get on this CPU class in `precision`, from the ledger: its
+    agent's fastest finished run here; else another agent's rate here scaled by the two agents'
+    ratio on another CPU class (of this precision where one has both, else any): S2R costs about
+    the same multiple of RAD on every CPU. None when the ledger cannot tell."""
+    groups = _ledger_rates(results, job.key.task, job.key.setting)
+    where = (precision, str(cpu.get("model")), tuple(sorted(cpu.get("flags", []))))
+    here, agent = groups.get(where, {}), job.key.agent
+    if agent in here:
+        return here[agent]
+    # the same precision's ratio first (False sorts before True)
+    others = [(k[0] != precision, g) for k, g in groups.items() if k[1:] != where[1:] and agent in g]
+    for _, there in sorted(others, key=lambda pair: pair[0]):
+        for other, rate in here.items():
+            if other in there:
+                return rate * there[agent] / there[other]
+    return None
 
 
 def expected_seconds(job: Job, root: Path, results: Path, cpu: dict[str, Any]) -> float | None:
     """Seconds `job` still needs on this machine (CPU `cpu`): the env steps after its newest
     checkpoint at its own recent training rate (`pace`) when it has trained here, else at the
-    fastest training rate of the ledger's finished runs of its task, agent, setting and precision
-    on this CPU class, times FIT_MARGIN; None when neither is known."""
+    ledger's rate for it on this CPU class (`ledger_rate`), times FIT_MARGIN; None when neither
+    is known."""
     run_dir, precision = choose_run_dir(root, job)
     left = max(0, job.steps - checkpoint_step(run_dir)) if run_dir.is_dir() else job.steps
     rate = pace(run_dir, job.steps).get("env_steps_per_s") if run_dir.is_dir() else None
     if rate is None:
-        k = job.key
-        # an entry's learning rate where it has one (entries before it: its rate over its wall time)
-        rates = [float(e.meta.get("learning_env_steps_per_s") or e.meta["env_steps_per_s"]) for e in ledger.entries(results)
-                 if e.meta.get("source") == "run" and e.meta.get("env_steps_per_s")
-                 and (e.meta.get("task"), e.meta.get("agent"), e.meta.get("setting", "default"), e.meta.get("precision"))
-                 == (k.task, k.agent, k.setting, precision)
-                 and same_machine(e.meta.get("machine", {}).get("cpu", {}), cpu)]
-        rate = max(rates, default=None)
+        rate = ledger_rate(job, precision, results, cpu)
     return None if not rate else left / rate * FIT_MARGIN
 
 

@@ -345,11 +345,11 @@ def test_with_a_deadline_the_first_job_expected_to_finish_goes_first(tmp_path: P
     def job(agent: str, seed: int) -> object:
         return cp.Job(ledger.Key("cartpole_swingup", agent, seed, "default", ""), 100_000, "32-true", [], 10_000, 1, 10_000)
 
-    def entry(seed: int, rate: float, cpu: dict) -> None:  # a finished RAD run of this task
-        d = ledger.Key("cartpole_swingup", "rad", seed).folder(results, "32-true")
+    def entry(seed: int, rate: float, cpu: dict, agent: str = "rad", precision: str = "32-true") -> None:  # a finished run
+        d = ledger.Key("cartpole_swingup", agent, seed).folder(results, precision)
         d.mkdir(parents=True)
-        (d / "run.json").write_text(json.dumps({"source": "run", "task": "cartpole_swingup", "agent": "rad", "seed": seed,
-                                                "setting": "default", "precision": "32-true", "env_steps_per_s": rate,
+        (d / "run.json").write_text(json.dumps({"source": "run", "task": "cartpole_swingup", "agent": agent, "seed": seed,
+                                                "setting": "default", "precision": precision, "env_steps_per_s": rate,
                                                 "machine": {"cpu": cpu}}))
 
     entry(1, 10.0, here)                                       # 100k env steps here: ~2.8 h
@@ -370,6 +370,16 @@ def test_with_a_deadline_the_first_job_expected_to_finish_goes_first(tmp_path: P
                                      "".join(f"{s},{s // 8},20.0\n" for s in range(80_000, 90_001, 1000)))
     assert cp.expected_seconds(rad5, root, results, here) == pytest.approx(10_000 / 20.0 * cp.FIT_MARGIN)
     assert cp.fitting_first([s2r2, rad5], root, results, 3600.0, here)[0] == [s2r2, rad5]
+
+    # S2R never ran here, but ran beside RAD on another CPU class: RAD's rate here times that ratio
+    other = {"model": "Other CPU", "flags": ["avx2"]}
+    entry(3, 40.0, other)
+    entry(4, 16.0, other, agent="s2r")
+    assert cp.expected_seconds(s2r2, root, results, here) == pytest.approx(100_000 / (10.0 * 16.0 / 40.0) * cp.FIT_MARGIN)
+    entry(5, 5.0, other, agent="s2r", precision="bf16-mixed")  # bf16's ratio there, 0.5: 32-true's comes first
+    entry(6, 10.0, other, precision="bf16-mixed")
+    assert cp.expected_seconds(s2r2, root, results, here) == pytest.approx(100_000 / 4.0 * cp.FIT_MARGIN)
+    assert cp.expected_seconds(job("curl", 1), root, results, here) is None  # CURL never ran anywhere
 
 
 def test_the_learning_rate_leaves_out_the_warm_up_and_disturbed_rows(tmp_path: Path) -> None:

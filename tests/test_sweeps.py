@@ -230,6 +230,18 @@ def test_sweeping_a_key_the_run_dir_leaves_out_is_refused(argv: list[str]) -> No
         preprocess_argv(argv)
 
 
+@pytest.mark.parametrize(("argv", "repeated"), [(["-m", "seed=1,2,1"], "'1'"), (["-m", "agent=s2r,rad,s2r"], "'s2r'"),
+                                                (["-m", "seed=3", "agent.batch_size=8,16,8,16"], "'8', '16'")])
+def test_a_swept_value_given_twice_is_refused(argv: list[str], repeated: str) -> None:
+    from s2r_lightning.config import preprocess_argv
+    from s2r_lightning.errors import ConfigError
+
+    with pytest.raises(ConfigError, match=f": {repeated} given more than once"):
+        preprocess_argv(argv)
+    # a run_dir that numbers the jobs keeps them apart: the user asked for the repeat
+    assert preprocess_argv([*argv, "run_dir=runs/r/${hydra:job.num}"])[-1] == "run_dir=runs/r/${hydra:job.num}"
+
+
 @pytest.mark.parametrize("argv", [["-m", "trainer.threads=2", "seed=1,2"], ["-m", "trainer.threads=1,2", "run_dir=runs/t/${hydra:job.num}"],
                                   ["-m", "agent.batch_size=128,256"]])
 def test_a_sweep_whose_jobs_get_their_own_folders_passes(argv: list[str]) -> None:

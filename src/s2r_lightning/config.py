@@ -229,6 +229,7 @@ def check_sweep_run_dir(argv: Sequence[str]) -> None:
                                        and "hydra:job.num" not in str(run_dirs[-1].input_line))
     if named_by_suffix:
         _check_swept_keys_outside_path(parsed)
+        _check_repeated_values(parsed)
     if not run_dirs or "${" in str(run_dirs[-1].input_line):
         return
     run_dir = run_dirs[-1]
@@ -290,6 +291,25 @@ def _check_swept_keys_outside_path(parsed: Sequence[Any]) -> None:
             raise ConfigError(f"{o.input_line}: {o.key_or_group} is swept but is not part of the run directory's path, so "
                               "its jobs would share one folder; allowed: one value per sweep, or a run_dir that tells "
                               "the jobs apart (e.g. run_dir=runs/mine/${hydra:job.num})")
+
+
+def _check_repeated_values(parsed: Sequence[Any]) -> None:
+    """ConfigError when a swept list repeats a value (`seed=1,1`, `agent=s2r,s2r`): the repeats are
+    the same job, named by the same folder, so the second would resume (or refuse) the first's run."""
+    from hydra.errors import HydraException
+
+    for o in parsed:
+        if not o.is_sweep_override():
+            continue
+        try:
+            values = list(o.sweep_string_iterator())
+        except HydraException:  # an interval: its sweeper draws the values
+            continue
+        repeated = sorted({v for v in values if values.count(v) > 1}, key=values.index)
+        if repeated:
+            raise ConfigError(f"{o.input_line}: {', '.join(map(repr, repeated))} given more than once, and a repeated value is "
+                              "the same job in the same run directory; allowed: each value once (more seeds are "
+                              "new seed values)")
 
 
 #: seeds go to numpy's legacy RandomState (dm_control tasks): below 2**32, derived ones too

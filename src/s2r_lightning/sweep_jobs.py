@@ -41,11 +41,16 @@ def record_failure(code: int, line: str, environ: dict[str, str] | os._Environ[s
     hc, path = _job(), environ.get(FAILURES_ENV)
     if hc is None or not path:
         return False
-    Path(path).parent.mkdir(parents=True, exist_ok=True)
-    entry = {"job": int(hc.job.num), "overrides": " ".join(hc.overrides.task), "code": code, "error": line}
-    with open(path, "a") as f:  # one short line per failed job: appends from several processes
-        f.write(json.dumps(entry) + "\n")
+    _append(Path(path), hc, {"code": code, "error": line})
     return True
+
+
+def _append(path: Path, hc: Any, fields: dict[str, Any]) -> None:
+    """Append one line for this job (its number, its overrides, `fields`) to the sweep's file."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    entry = {"job": int(hc.job.num), "overrides": " ".join(hc.overrides.task), **fields}
+    with open(path, "a") as f:  # one short line per job: appends from several processes
+        f.write(json.dumps(entry) + "\n")
 
 
 def _launcher_is(hc: Any, suffix: str) -> bool:
@@ -61,10 +66,7 @@ def record_stop(signum: int, environ: dict[str, str] | os._Environ[str] = os.env
     hc, path = _job(), environ.get(FAILURES_ENV)
     if hc is None or not path or not _launcher_is(hc, ".LocalLauncher"):
         return False
-    Path(path).parent.mkdir(parents=True, exist_ok=True)
-    entry = {"job": int(hc.job.num), "overrides": " ".join(hc.overrides.task), "stopped": signal.Signals(signum).name}
-    with open(path, "a") as f:
-        f.write(json.dumps(entry) + "\n")
+    _append(Path(path), hc, {"stopped": signal.Signals(signum).name})
     return True
 
 
