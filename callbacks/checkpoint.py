@@ -23,7 +23,6 @@ from lightning.pytorch.plugins.io import TorchCheckpointIO
 
 from s2r_lightning import ddp, rundir
 from s2r_lightning.counters import crossed
-from s2r_lightning.data.datamodule import rank_sidecar
 from s2r_lightning.errors import ResourceError, free_bytes, gib
 
 
@@ -158,8 +157,8 @@ class EnvStepCheckpoint(L.Callback):
         if trainer.world_size > 1:
             ddp.assert_ranks_in_sync(pl_module, env_step=pl_module.counters.total_env_steps)
         if trainer.global_rank > 0:
-            save_atomic(trainer.datamodule.rank_state(), rank_sidecar(path, trainer.global_rank),
-                        last_good=rank_sidecar(self.last_path, trainer.global_rank))
+            save_atomic(trainer.datamodule.rank_state(), rundir.rank_sidecar(path, trainer.global_rank),
+                        last_good=rundir.rank_sidecar(self.last_path, trainer.global_rank))
         # rank 0 writes (RunDirCheckpointIO: through path.tmp, renamed); a barrier inside
         trainer.save_checkpoint(path, weights_only=False)
         return path
@@ -168,7 +167,7 @@ class EnvStepCheckpoint(L.Callback):
     def _link(trainer: L.Trainer, src: Path, dst: Path) -> None:
         """`dst` names `src`'s bytes (each rank its own sidecar)."""
         if trainer.global_rank > 0:
-            _atomic_link(rank_sidecar(src, trainer.global_rank), rank_sidecar(dst, trainer.global_rank))
+            _atomic_link(rundir.rank_sidecar(src, trainer.global_rank), rundir.rank_sidecar(dst, trainer.global_rank))
         else:
             _atomic_link(src, dst)
 

@@ -33,6 +33,7 @@ import torch
 from lightning.pytorch.callbacks import EarlyStopping, ModelCheckpoint
 
 from s2r_lightning.counters import crossed
+from s2r_lightning.metrics_log import NonFiniteLossError
 
 
 def _frame_hwc(obs: np.ndarray) -> np.ndarray:
@@ -213,11 +214,22 @@ class Evaluation(L.Callback):
         """Rank 0 plays the episodes; every rank gets the result as callback metrics and the same
         stop decision (one broadcast per evaluation, off the hot path)."""
         env_step = pl_module.counters.total_env_steps
-        result: dict[str, Any] | None = self.evaluate(pl_module) if trainer.is_global_zero else {"mean": 0.0, "std": 0.0}
+        result: dict[str, Any] | None = {"mean": 0.0, "std": 0.0}
+        if trainer.world_size > 1:
+            pl_module.check_finite()  # every rank together: the NaN policy is not played at all
+        if trainer.is_global_zero:
+            try:
+                result = self.evaluate(pl_module)
+            except NonFiniteLossError as err:  # a non-finite action: the other ranks wait in the broadcast
+                if trainer.world_size == 1:
+                    raise
+                result = {"non_finite": str(err)}
         if result is None:
             result = {"interrupted": True}
         if trainer.world_size > 1:
             result = trainer.strategy.broadcast(result, src=0)
+            if "non_finite" in result:
+                raise NonFiniteLossError(result["non_finite"])
             if not result.get("interrupted"):
                 self._last_eval_step = env_step
         if result.get("interrupted"):

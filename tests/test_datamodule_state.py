@@ -23,7 +23,8 @@ class FakeBuffer:
 def module_with(rank: int) -> tuple[EnvDataModule, FakeBuffer]:
     dm = EnvDataModule(lambda *a: None, StreamConfig(budget_env_steps=10))  # type: ignore[arg-type,return-value]
     buf = FakeBuffer()
-    dm.collector = SimpleNamespace(buffer=buf, state_dict=lambda: {"env": "state"})  # type: ignore[assignment]
+    dm.collector = SimpleNamespace(buffer=buf, state_dict=lambda: {"env": "state"},  # type: ignore[assignment]
+                                   counters=SimpleNamespace(env_steps=40))
     dm.trainer = SimpleNamespace(global_rank=rank)  # type: ignore[assignment]
     return dm, buf
 
@@ -40,3 +41,4 @@ def test_other_ranks_give_lightning_nothing_and_their_sidecar_everything() -> No
     assert dm.state_dict() == {} and buf.flushed == 0  # no copy of the replay for a discarded dict
     side = dm.rank_state()
     assert side["buffer"] == {"frames": "all of them"} and buf.flushed == 1
+    assert side["env_steps"] == 40  # this rank's env steps: a resume checks its sidecar against the checkpoint

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -95,3 +96,87 @@ def test_rank_sync_check_detects_a_diverged_rank() -> None:
             assert all("DDP ranks diverged" in results[r] for r in (0, 1))
         else:
             assert dict(results) == {0: "in sync", 1: "in sync"}
+
+
+POISON_RANK_1 = """
+import os
+
+if os.environ.get("LOCAL_RANK") == "1":  # this rank's critic loss turns NaN from its 41st update on
+    import s2r_lightning.module as module
+
+    real, calls = module.critic_loss, [0]
+
+    def poisoned(q1, q2, target):
+        calls[0] += 1
+        loss, metrics = real(q1, q2, target)
+        return (loss * float("nan"), metrics) if calls[0] > 40 else (loss, metrics)
+
+    module.critic_loss = poisoned
+
+from s2r_lightning.train import main
+
+main()
+"""
+
+
+def test_a_non_finite_loss_on_one_rank_stops_every_rank(tmp_path: Path) -> None:
+    """The NaN reaches rank 0 through the gradient all-reduce: both ranks stop with the one-line
+    error (none waits forever in a collective for the other) and the last good checkpoint stays."""
+    script = tmp_path / "poison_rank_1.py"
+    script.write_text(POISON_RANK_1)
+    run_dir = tmp_path / "run"
+    args = [a for a in ARGS if not a.startswith("steps=")]
+    proc = subprocess.run([sys.executable, str(script), *args, "steps=640", f"run_dir={run_dir}"], cwd=tmp_path,
+                          capture_output=True, text=True, timeout=400)
+    assert proc.returncode == 1, proc.stderr[-3000:]
+    assert "Traceback" not in proc.stderr and "Connection closed" not in proc.stderr, proc.stderr[-3000:]
+    (line,) = [ln for ln in proc.stderr.splitlines() if ln.startswith("error:")]  # rank 0's, once
+    m = re.fullmatch(r"error: non-finite \w+ at env step (\d+); run stopped; the last good checkpoint is (\S+)", line)
+    assert m and Path(m.group(2)) == run_dir / "checkpoints" / "last.ckpt", line
+    last = torch.load(run_dir / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=False)
+    assert 0 < last["counters"]["env_steps"] * 2 < int(m.group(1)) < 640
+    assert all(torch.isfinite(v).all() for v in last["state_dict"].values() if v.is_floating_point())
+
+
+def _nan_watch_worker(rank: int, port: int, results) -> None:
+    import torch.distributed as dist
+
+    from s2r_lightning.metrics_log import MetricAccumulator, NonFiniteLossError
+
+    dist.init_process_group("gloo", init_method=f"tcp://127.0.0.1:{port}", rank=rank, world_size=2)
+    try:
+        acc = MetricAccumulator()
+        acc.across_ranks = True
+        acc.watch("critic_loss", torch.tensor(float("nan") if rank == 1 else 1.0), env_step=104)
+        acc.watch("actor_loss", torch.tensor(float("nan") if rank == 0 else 1.0), env_step=96)
+        acc.add({"train/critic_loss": torch.tensor(1.0)})
+        try:
+            acc.check(local=True)  # this rank's own losses alone: no collective
+            results[(rank, "local")] = "finite"
+        except NonFiniteLossError as err:
+            results[(rank, "local")] = str(err)
+        for how in ("check", "flush"):  # collective: every rank names the earliest over both
+            try:
+                getattr(acc, how)()
+                results[(rank, how)] = "finite"
+            except NonFiniteLossError as err:
+                results[(rank, how)] = str(err)
+    finally:
+        dist.destroy_process_group()
+
+
+def test_a_non_finite_loss_on_either_rank_is_seen_by_both() -> None:
+    import socket
+
+    import torch.multiprocessing as mp
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    results = mp.Manager().dict()
+    mp.spawn(_nan_watch_worker, args=(port, results), nprocs=2, join=True)
+    assert results[(0, "local")] == "non-finite actor_loss at env step 96; run stopped"
+    assert results[(1, "local")] == "non-finite critic_loss at env step 104; run stopped"
+    for rank in (0, 1):
+        for how in ("check", "flush"):  # the earliest, not the first watched
+            assert results[(rank, how)] == "non-finite actor_loss at env step 96; run stopped"

@@ -144,6 +144,35 @@ def test_resume_last_names_the_newest_loadable_checkpoint(finished: Path, tmp_pa
         rundir.decide_start(run_dir, "last")
 
 
+def test_a_two_rank_checkpoint_without_its_rank_state_is_passed_over(tmp_path: Path) -> None:
+    """A kill between the ranks' writes leaves last.ckpt of one env step beside rank 1's state of
+    the previous one, or a step checkpoint whose rank 1 state was never written."""
+    ckpts = tmp_path / "checkpoints"
+    ckpts.mkdir()
+
+    def checkpoint(name: str, per_rank: int, side: int | None) -> None:
+        torch.save({"counters": {"world_size": 2, "env_steps": per_rank}, "run_config": {}, "state_dict": {}}, ckpts / name)
+        if side is not None:
+            torch.save({"collector": {}, "buffer": {}, "env_steps": side}, rundir.rank_sidecar(ckpts / name, 1))
+
+    checkpoint("step_000000160.ckpt", 80, 80)
+    checkpoint("step_000000320.ckpt", 160, 160)
+    checkpoint("last.ckpt", 160, 80)  # rank 0 linked last.ckpt to step 320; rank 1 died before its link
+    assert rundir.loadable(ckpts / "last.ckpt") and not rundir.resumable(ckpts / "last.ckpt")
+    assert rundir.decide_start(tmp_path, "auto").checkpoint == ckpts / "step_000000320.ckpt"
+    with pytest.raises(rundir.RunDirError, match=r"rank 1's state last.ckpt.rank1 is from env step 80, the checkpoint "
+                                                 r"from 160 .*step_000000320.ckpt"):
+        rundir.decide_start(tmp_path, "last")
+
+    checkpoint("step_000000480.ckpt", 240, None)  # rank 0 wrote it; rank 1's state never came
+    checkpoint("last.ckpt", 240, None)
+    assert rundir.decide_start(tmp_path, "auto").checkpoint == ckpts / "step_000000320.ckpt"
+    with pytest.raises(rundir.RunDirError, match="rank 1's state step_000000480.ckpt.rank1 is missing"):
+        rundir.decide_start(tmp_path, str(ckpts / "step_000000480.ckpt"))
+    torch.save({"counters": {"env_steps": 240}, "run_config": {}, "state_dict": {}}, ckpts / "last.ckpt")
+    assert rundir.decide_start(tmp_path, "last").checkpoint == ckpts / "last.ckpt"  # one rank: nothing beside it
+
+
 def test_orphaned_temporary_files_are_cleaned_at_start(finished: Path, tmp_path: Path) -> None:
     run_dir = _copy_run(finished, tmp_path / "run")
     orphan = run_dir / "checkpoints" / "step_000000240.ckpt.tmp"

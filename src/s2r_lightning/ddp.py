@@ -20,3 +20,16 @@ def assert_ranks_in_sync(module: nn.Module, *, env_step: int) -> None:
     gathered = torch.stack(parts)  # (world, 3)
     if not torch.equal(gathered.min(0).values, gathered.max(0).values):
         raise RuntimeError(f"DDP ranks diverged at env step {env_step}: {gathered.tolist()}")
+
+
+def earliest_across_ranks(steps: torch.Tensor) -> torch.Tensor:
+    """Per entry, the smallest non-negative value over all ranks (-1 where every rank has -1):
+    each loss's first non-finite env step, made the same on every rank so that all of them stop
+    at the same point (a rank that stopped alone would leave the others waiting in a collective).
+    Collective: every rank calls it at the same point. Identity without a process group."""
+    if not torch.distributed.is_available() or not torch.distributed.is_initialized():
+        return steps
+    none = torch.iinfo(steps.dtype).max
+    x = torch.where(steps < 0, torch.full_like(steps, none), steps)
+    torch.distributed.all_reduce(x, op=torch.distributed.ReduceOp.MIN)
+    return torch.where(x == none, torch.full_like(x, -1), x)

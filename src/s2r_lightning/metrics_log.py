@@ -1,7 +1,9 @@
 """Metric accumulation on the device: sums per key, one host transfer per log row.
 
 Also tracks non-finite losses without a per-update host sync: each watched loss keeps, on the
-device, the env step at which it first went non-finite; `flush()` raises if any did.
+device, the env step at which it first went non-finite; `flush()` raises if any did. Under DDP
+(`across_ranks`) the check is collective, so a loss that went non-finite on one rank stops every
+rank at the same point.
 
 Why not torchmetrics' MeanMetric here: its `compute()` is one host sync (and under DDP one
 all-reduce) per metric, and an update logs 20-40 metrics; this accumulator stacks every mean into
@@ -14,6 +16,8 @@ from __future__ import annotations
 
 import torch
 
+from s2r_lightning import ddp
+
 
 class NonFiniteLossError(RuntimeError):
     """A loss became NaN or infinite; the message names the loss and the env step."""
@@ -24,6 +28,9 @@ class MetricAccumulator:
         self._sums: dict[str, torch.Tensor] = {}
         self._counts: dict[str, int] = {}
         self._first_bad: dict[str, torch.Tensor] = {}
+        #: check finiteness over every rank (DDP; set once the process group exists). Every rank
+        #: watches the same losses in the same order, so their stacks line up.
+        self.across_ranks = False
 
     def add(self, metrics: dict[str, torch.Tensor]) -> None:
         """Accumulate detached scalar tensors (no sync)."""
@@ -44,17 +51,25 @@ class MetricAccumulator:
             prev = torch.full((), -1, dtype=torch.long, device=loss.device)
         self._first_bad[name] = torch.where(bad & (prev < 0), env_step, prev)
 
-    def check(self) -> None:
-        """Raise NonFiniteLossError naming the first loss that went non-finite (one host sync)."""
+    def _first_bad_steps(self, names: list[str], local: bool) -> torch.Tensor:
+        """(len(names),) long: each loss's first non-finite env step, -1 where none; over every
+        rank unless `local` (collective then)."""
+        steps = torch.stack([self._first_bad[n] for n in names])
+        return ddp.earliest_across_ranks(steps) if self.across_ranks and not local else steps
+
+    def check(self, local: bool = False) -> None:
+        """Raise NonFiniteLossError naming the first loss that went non-finite (one host sync).
+        `local`: this rank's losses only (a point the other ranks do not reach together)."""
         names = list(self._first_bad)
         if names:
-            self._raise_if_bad(names, torch.stack([self._first_bad[n] for n in names]).tolist())
+            self._raise_if_bad(names, self._first_bad_steps(names, local).tolist())
 
     @staticmethod
     def _raise_if_bad(names: list[str], steps: list[float]) -> None:
-        for name, step in zip(names, steps, strict=True):
-            if step >= 0:
-                raise NonFiniteLossError(f"non-finite {name} at env step {int(step)}; run stopped")
+        bad = [(step, i) for i, step in enumerate(steps) if step >= 0]
+        if bad:  # the earliest; at one env step, the loss computed first in an update
+            step, i = min(bad)
+            raise NonFiniteLossError(f"non-finite {names[i]} at env step {int(step)}; run stopped")
 
     def flush(self) -> dict[str, float] | None:
         """Check finiteness and return the means since the last flush, in one host transfer."""
@@ -64,7 +79,8 @@ class MetricAccumulator:
         keys, names = list(self._sums), list(self._first_bad)
         # One transfer for the row and the non-finite watch. Env steps stay exact as float64.
         parts = [(self._sums[k] / self._counts[k]).double() for k in keys]
-        parts += [self._first_bad[n].double() for n in names]
+        if names:
+            parts += list(self._first_bad_steps(names, local=False).double())
         values = torch.stack(parts).tolist()
         self._raise_if_bad(names, values[len(keys):])
         self._sums.clear()

@@ -236,7 +236,7 @@ class SACModule(L.LightningModule):
         """Collector / evaluation entry point: the one host sync is the returned action."""
         action = self.act(obs, deterministic=deterministic).cpu().numpy()
         if not np.isfinite(action).all():  # free to check here: the action is on the host anyway
-            self.check_finite()  # names the loss that went non-finite first, and its env step
+            self.check_finite(local=True)  # names the loss that went non-finite first, and its env step
             raise NonFiniteLossError(f"non-finite action at env step {self.counters.total_env_steps}")
         return action
 
@@ -433,6 +433,7 @@ class SACModule(L.LightningModule):
         # A checkpoint is restored before the module moves to its device: the restored partial
         # sums are on the CPU, the losses that join them on self.device.
         self.metrics.to(self.device)
+        self.metrics.across_ranks = self.counters.world_size > 1  # a NaN on one rank stops them all
         # After Lightning restored the optimisers: a checkpoint written in another layout (NHWC
         # with bf16-mixed, NCHW in fp32: `precision=auto` resumed on another machine) left Adam
         # state strided unlike its parameters.
@@ -455,9 +456,10 @@ class SACModule(L.LightningModule):
         for logger in self.loggers:
             logger.log_metrics(row, step=env_step)
 
-    def check_finite(self) -> None:
-        """Raise NonFiniteLossError if any loss was ever non-finite (one host sync)."""
-        self.metrics.check()
+    def check_finite(self, local: bool = False) -> None:
+        """Raise NonFiniteLossError if any loss was ever non-finite (one host sync). Under DDP
+        collective (every rank raises together) unless `local`: this rank's losses alone."""
+        self.metrics.check(local=local)
 
     # ----------------------------------------------------------------------------- checkpoint
     def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:

@@ -5,8 +5,10 @@
   owner's pid, and no stale lock can ever block a requeue.
 - `loadable(path)`: is this file an s2r-lightning checkpoint that loads (not empty, truncated,
   garbage or some other torch file)?
+- `resumable(path)`: loadable and, for a multi-rank run, with every other rank's state beside it
+  from the same env step (a kill can fall between two ranks' writes).
 - `decide_start(run_dir, resume)`: which checkpoint to continue from (or none), or a one-line
-  refusal; `resume=auto` continues from the newest loadable checkpoint and otherwise starts
+  refusal; `resume=auto` continues from the newest resumable checkpoint and otherwise starts
   afresh, so a cluster requeue always makes progress.
 - `clean_orphans(dir)`: temporary checkpoint files a killed write left behind.
 - `create(run_dir)`: make the directory, or refuse in one line (a file in the way, read-only,
@@ -134,23 +136,63 @@ def flatten(d: object, prefix: str = "") -> dict[str, object]:
     return out
 
 
-def loadable(path: Path) -> bool:
-    """True iff `path` loads as a checkpoint of this project (mmap: no full read of the replay)."""
+def _load(path: Path) -> dict | None:
+    """The checkpoint at `path` (mmap: no full read of the replay), or None when it is not one of
+    this project's checkpoints that loads."""
     import pickle
     import zipfile
 
     import torch
 
     if not path.is_file() or path.stat().st_size == 0:
-        return False
+        return None
     try:
         ckpt = torch.load(path, map_location="cpu", weights_only=False, mmap=True)
     except (RuntimeError, EOFError, OSError, ValueError, pickle.UnpicklingError, zipfile.BadZipFile,
             AttributeError, ImportError):
         # not a torch file, truncated (torch's zip reader raises RuntimeError), or another
         # project's pickled objects that do not import here
-        return False
-    return isinstance(ckpt, dict) and "counters" in ckpt and "run_config" in ckpt and "state_dict" in ckpt
+        return None
+    ok = isinstance(ckpt, dict) and "counters" in ckpt and "run_config" in ckpt and "state_dict" in ckpt
+    return ckpt if ok else None
+
+
+def loadable(path: Path) -> bool:
+    """True iff `path` loads as a checkpoint of this project."""
+    return _load(path) is not None
+
+
+def rank_sidecar(checkpoint: str | Path, rank: int) -> Path:
+    """Where rank > 0 keeps its env / buffer / RNG state beside a checkpoint."""
+    return Path(f"{checkpoint}.rank{rank}")
+
+
+def rank_state_problem(path: Path, ckpt: dict) -> str | None:
+    """Why checkpoint `ckpt` (loaded from `path`) of a multi-rank run cannot be continued: a
+    rank's state file beside it is missing, does not load, or was written at another env step
+    (a kill between the ranks' writes of last.ckpt); None when every rank's is there (and always
+    for a one-rank run)."""
+    import torch
+
+    counters = ckpt.get("counters", {})
+    for rank in range(1, int(counters.get("world_size", 1))):
+        side = rank_sidecar(path, rank)
+        try:
+            state = torch.load(side, map_location="cpu", weights_only=False, mmap=True) if side.is_file() else None
+        except (RuntimeError, EOFError, OSError, ValueError):
+            state = None
+        if not isinstance(state, dict) or "collector" not in state or "buffer" not in state:
+            return f"rank {rank}'s state {side.name} is missing or does not load"
+        if "env_steps" in state and int(state["env_steps"]) != int(counters.get("env_steps", -1)):
+            return (f"rank {rank}'s state {side.name} is from env step {int(state['env_steps'])}, the checkpoint "
+                    f"from {int(counters.get('env_steps', -1))} (per rank)")
+    return None
+
+
+def resumable(path: Path) -> bool:
+    """True iff a run can continue from `path`: loadable, and every rank's state beside it."""
+    ckpt = _load(path)
+    return ckpt is not None and rank_state_problem(path, ckpt) is None
 
 
 def checkpoints_newest_first(ckpt_dir: Path) -> list[Path]:
@@ -161,7 +203,8 @@ def checkpoints_newest_first(ckpt_dir: Path) -> list[Path]:
 
 
 def newest_loadable(ckpt_dir: Path) -> Path | None:
-    return next((p for p in checkpoints_newest_first(ckpt_dir) if loadable(p)), None)
+    """The newest checkpoint a run can continue from (`resumable`), or None."""
+    return next((p for p in checkpoints_newest_first(ckpt_dir) if resumable(p)), None)
 
 
 @dataclass(frozen=True)
@@ -202,17 +245,24 @@ def decide_start(run_dir: Path, resume: str | None) -> Start:
                      abandon=_holds_outputs(run_dir))
     if resume == "last":
         last = ckpt_dir / "last.ckpt"
-        if loadable(last):
+        ckpt = _load(last)
+        problem = rank_state_problem(last, ckpt) if ckpt is not None else None
+        if ckpt is not None and problem is None:
             return Start(last)
         other = newest_loadable(ckpt_dir) if existing else None
-        what = "is not a loadable checkpoint" if last.exists() else "does not exist"
+        what = f": {problem}" if problem else (" is not a loadable checkpoint" if last.exists() else " does not exist")
         hint = f"the newest loadable one is {str(other)!r} (or use resume=auto)" if other else "resume=auto starts afresh"
-        raise RunDirError(f"resume=last: {str(last)!r} {what}; allowed: {hint}")
+        raise RunDirError(f"resume=last: {str(last)!r}{what}; allowed: {hint}")
     path = Path(resume)
     if not path.is_file():
         raise RunDirError(f"resume={resume!r}: no file there; allowed: last, auto or an existing .ckpt path")
-    if not loadable(path):
+    ckpt = _load(path)
+    if ckpt is None:
         raise RunDirError(f"not a checkpoint: {path}; allowed: a checkpoint written by s2r-lightning, last or auto")
+    problem = rank_state_problem(path, ckpt)
+    if problem is not None:
+        raise RunDirError(f"resume={resume!r}: {problem}; allowed: a checkpoint with every rank's state beside it, "
+                          "or resume=auto (the newest such one)")
     return Start(path)
 
 

@@ -333,6 +333,7 @@ def _hydra_entry() -> None:
         notice = sweep_gpus.pin_local_sweep_job(cfg)  # before anything starts CUDA
         if notice:
             print(notice, flush=True)
+        quiet = False
         try:
             result = train(cfg)
         except SIGTERMException:  # Lightning's exit after a SIGTERM stop (checkpoint written)
@@ -346,6 +347,7 @@ def _hydra_entry() -> None:
             code, line = 2, f"error: {err}"
         except NonFiniteLossError as err:  # the last good checkpoint is left as it was
             code, line = 1, nonfinite_message(err, Path(cfg.run_dir))
+            quiet = _process_rank() > 0  # every rank stops together: rank 0's line says it once
         except ResourceError as err:  # disk full: named path, space needed, what is intact
             code, line = 1, f"error: {err}"
         else:
@@ -356,7 +358,8 @@ def _hydra_entry() -> None:
             if result["stopped_by"] is not None and sweep_jobs.record_stop(result["stopped_by"]):
                 return None  # stopped short of its budget: no final return for a sweeper to read
             return result["final_return"]
-        print(line, file=sys.stderr, flush=True)
+        if not quiet:
+            print(line, file=sys.stderr, flush=True)
         if sweep_jobs.record_failure(code, line):
             return None  # a sweep's job: the other jobs run; the sweep's exit says it failed
         raise SystemExit(code)

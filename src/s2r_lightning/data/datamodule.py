@@ -9,7 +9,6 @@ from __future__ import annotations
 
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import lightning as L
@@ -18,6 +17,7 @@ from torch.utils.data import DataLoader, IterableDataset
 
 from s2r_lightning import rng
 from s2r_lightning.data.collector import Collector
+from s2r_lightning.rundir import rank_sidecar
 
 
 @dataclass(frozen=True)
@@ -32,11 +32,6 @@ class StreamConfig:
     init_steps: int = 1000
     updates_per_step: int = 1
     batch_size: int = 128
-
-
-def rank_sidecar(checkpoint: str | Path, rank: int) -> Path:
-    """Where rank > 0 keeps its env / buffer / RNG state beside a checkpoint."""
-    return Path(f"{checkpoint}.rank{rank}")
 
 
 class ReplayStream(IterableDataset):
@@ -140,6 +135,7 @@ class EnvDataModule(L.LightningDataModule):
             "collector": self.collector.state_dict(),
             "buffer": self.collector.buffer.state_dict(),
             "rng": rng.capture(),
+            "env_steps": self.collector.counters.env_steps,  # this rank's: a resume checks its sidecar
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
