@@ -169,6 +169,8 @@ def test_a_two_rank_checkpoint_without_its_rank_state_is_passed_over(tmp_path: P
     assert rundir.decide_start(tmp_path, "auto").checkpoint == ckpts / "step_000000320.ckpt"
     with pytest.raises(rundir.RunDirError, match="rank 1's state step_000000480.ckpt.rank1 is missing"):
         rundir.decide_start(tmp_path, str(ckpts / "step_000000480.ckpt"))
+    rundir.rank_sidecar(ckpts / "step_000000480.ckpt", 1).write_bytes(b"not a torch file")
+    assert rundir.decide_start(tmp_path, "auto").checkpoint == ckpts / "step_000000320.ckpt"
     torch.save({"counters": {"env_steps": 240}, "run_config": {}, "state_dict": {}}, ckpts / "last.ckpt")
     assert rundir.decide_start(tmp_path, "last").checkpoint == ckpts / "last.ckpt"  # one rank: nothing beside it
 

@@ -136,9 +136,9 @@ def flatten(d: object, prefix: str = "") -> dict[str, object]:
     return out
 
 
-def _load(path: Path) -> dict | None:
-    """The checkpoint at `path` (mmap: no full read of the replay), or None when it is not one of
-    this project's checkpoints that loads."""
+def _torch_file(path: Path) -> object | None:
+    """What the torch file at `path` holds (mmap: no full read of the replay), or None when it is
+    missing, empty, truncated, garbage, or another project's pickled objects that do not import."""
     import pickle
     import zipfile
 
@@ -147,14 +147,18 @@ def _load(path: Path) -> dict | None:
     if not path.is_file() or path.stat().st_size == 0:
         return None
     try:
-        ckpt = torch.load(path, map_location="cpu", weights_only=False, mmap=True)
+        return torch.load(path, map_location="cpu", weights_only=False, mmap=True)
     except (RuntimeError, EOFError, OSError, ValueError, pickle.UnpicklingError, zipfile.BadZipFile,
             AttributeError, ImportError):
-        # not a torch file, truncated (torch's zip reader raises RuntimeError), or another
-        # project's pickled objects that do not import here
+        # torch's zip reader raises RuntimeError on a truncated file
         return None
+
+
+def _load(path: Path) -> dict | None:
+    """The checkpoint at `path`, or None when it is not one of this project's that loads."""
+    ckpt = _torch_file(path)
     ok = isinstance(ckpt, dict) and "counters" in ckpt and "run_config" in ckpt and "state_dict" in ckpt
-    return ckpt if ok else None
+    return ckpt if ok else None  # type: ignore[return-value]
 
 
 def loadable(path: Path) -> bool:
@@ -172,15 +176,10 @@ def rank_state_problem(path: Path, ckpt: dict) -> str | None:
     rank's state file beside it is missing, does not load, or was written at another env step
     (a kill between the ranks' writes of last.ckpt); None when every rank's is there (and always
     for a one-rank run)."""
-    import torch
-
     counters = ckpt.get("counters", {})
     for rank in range(1, int(counters.get("world_size", 1))):
         side = rank_sidecar(path, rank)
-        try:
-            state = torch.load(side, map_location="cpu", weights_only=False, mmap=True) if side.is_file() else None
-        except (RuntimeError, EOFError, OSError, ValueError):
-            state = None
+        state = _torch_file(side)
         if not isinstance(state, dict) or "collector" not in state or "buffer" not in state:
             return f"rank {rank}'s state {side.name} is missing or does not load"
         if "env_steps" in state and int(state["env_steps"]) != int(counters.get("env_steps", -1)):
