@@ -18,8 +18,10 @@ does the same by itself M minutes after the start (for a machine lent for a know
 a few minutes for the checkpoint). With a deadline, the next job started is the first in plan
 order expected to finish before it (`expected_seconds`: its own recent rate when it has run here,
 else the fastest rate of this CPU's finished runs of its task, agent, setting and precision in
-the ledger, else another agent's rate here scaled by the two agents' ratio on another CPU; a job
-with none of these counts as fitting); when none is, the plan's first.
+the ledger, else another agent's rate here scaled by the two agents' ratio on another CPU, and for
+a task that never ran, another task's rate scaled by the action repeats (for a setting that never
+ran, the default setting's runs); a job with none of these counts as fitting); when none is, the
+plan's first.
 
 A plan job: `task`, `agent`, `seed` (one or a list), and optionally `setting`, `steps`,
 `precision`, `variant` (a named override set of the plan's `variants:`; part of the job's
@@ -214,38 +216,63 @@ def progress(run_dir: Path) -> int:
 FIT_MARGIN = 1.1
 
 
-def _ledger_rates(results: Path, task: str, setting: str) -> dict[tuple[str, str, tuple[str, ...]], dict[str, float]]:
-    """{(precision, CPU model, CPU flags): {agent: its fastest training rate}} over the ledger's
-    finished runs of `task` in `setting`: an entry's learning rate where it has one (entries before
-    it: its rate over its wall time)."""
-    out: dict[tuple[str, str, tuple[str, ...]], dict[str, float]] = {}
+def _ledger_rates(results: Path, setting: str) -> dict[str, tuple[int, dict[tuple[str, str, tuple[str, ...]], dict[str, float]]]]:
+    """{task: (its action repeat, {(precision, CPU model, CPU flags): {agent: its fastest training
+    rate}})} over the ledger's finished runs in `setting`: an entry's learning rate where it has
+    one (entries before it: its rate over its wall time)."""
+    out: dict[str, tuple[int, dict[tuple[str, str, tuple[str, ...]], dict[str, float]]]] = {}
     for e in ledger.entries(results):
         m = e.meta
-        if m.get("source") != "run" or not m.get("env_steps_per_s") or (m.get("task"), m.get("setting", "default")) != (task, setting):
+        if m.get("source") != "run" or not m.get("env_steps_per_s") or m.get("setting", "default") != setting:
             continue
         cpu = m.get("machine", {}).get("cpu", {})
-        group = out.setdefault((str(m.get("precision")), str(cpu.get("model")), tuple(sorted(cpu.get("flags", [])))), {})
+        _, groups = out.setdefault(str(m.get("task")), (int(m.get("action_repeat") or 0), {}))
+        group = groups.setdefault((str(m.get("precision")), str(cpu.get("model")), tuple(sorted(cpu.get("flags", [])))), {})
         rate = float(m.get("learning_env_steps_per_s") or m["env_steps_per_s"])
         group[m["agent"]] = max(group.get(m["agent"], 0.0), rate)
     return out
 
 
-def ledger_rate(job: Job, precision: str, results: Path, cpu: dict[str, Any]) -> float | None:
-    """The training rate `job` should get on this CPU class in `precision`, from the ledger: its
-    agent's fastest finished run here; else another agent's rate here scaled by the two agents'
-    ratio on another CPU class (of this precision where one has both, else any): S2R costs about
-    the same multiple of RAD on every CPU. None when the ledger cannot tell."""
-    groups = _ledger_rates(results, job.key.task, job.key.setting)
-    where = (precision, str(cpu.get("model")), tuple(sorted(cpu.get("flags", []))))
-    here, agent = groups.get(where, {}), job.key.agent
+def _rate_here(groups: dict[tuple[str, str, tuple[str, ...]], dict[str, float]], agent: str,
+               where: tuple[str, str, tuple[str, ...]]) -> float | None:
+    """`agent`'s rate in the CPU class and precision `where`, from one task's `groups`: its own
+    run there, else another agent's there times the two agents' ratio on another CPU class (of
+    this precision where one has both, else any); None when these runs cannot tell."""
+    here = groups.get(where, {})
     if agent in here:
         return here[agent]
     # the same precision's ratio first (False sorts before True)
-    others = [(k[0] != precision, g) for k, g in groups.items() if k[1:] != where[1:] and agent in g]
+    others = [(k[0] != where[0], g) for k, g in groups.items() if k[1:] != where[1:] and agent in g]
     for _, there in sorted(others, key=lambda pair: pair[0]):
         for other, rate in here.items():
             if other in there:
                 return rate * there[agent] / there[other]
+    return None
+
+
+def ledger_rate(job: Job, precision: str, results: Path, cpu: dict[str, Any]) -> float | None:
+    """The training rate `job` should get on this CPU class in `precision`, from the ledger's runs
+    of its task (`_rate_here`: S2R costs about the same multiple of RAD on every CPU); for a task
+    that never ran, from another task's runs scaled by the action repeats (an update per policy
+    step: env steps per second go with the env steps a policy step takes); for a setting that
+    never ran, from the default setting's runs. None when the ledger cannot tell."""
+    from s2r_lightning.budget import task_action_repeat
+
+    where = (precision, str(cpu.get("model")), tuple(sorted(cpu.get("flags", []))))
+    try:
+        repeat: int | None = task_action_repeat(job.key.task, job.overrides)
+    except ValueError:  # a task this install does not know: nothing to scale by
+        repeat = None
+    # a setting that never ran: the default background's runs (the same networks and updates)
+    for setting in dict.fromkeys([job.key.setting, "default"]):
+        tasks = _ledger_rates(results, setting)
+        rate = _rate_here(tasks[job.key.task][1], job.key.agent, where) if job.key.task in tasks else None
+        for _, (other_repeat, groups) in sorted(tasks.items()):
+            if rate is None and repeat and other_repeat:
+                other = _rate_here(groups, job.key.agent, where)
+                rate = None if other is None else other * repeat / other_repeat
+        if rate is not None:
+            return rate
     return None
 
 

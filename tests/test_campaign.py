@@ -350,7 +350,7 @@ def test_with_a_deadline_the_first_job_expected_to_finish_goes_first(tmp_path: P
         d.mkdir(parents=True)
         (d / "run.json").write_text(json.dumps({"source": "run", "task": "cartpole_swingup", "agent": agent, "seed": seed,
                                                 "setting": "default", "precision": precision, "env_steps_per_s": rate,
-                                                "machine": {"cpu": cpu}}))
+                                                "action_repeat": 8, "machine": {"cpu": cpu}}))
 
     entry(1, 10.0, here)                                       # 100k env steps here: ~2.8 h
     entry(2, 100.0, {"model": "Some CPU", "flags": ["avx2", "avx512f"]})  # another CPU class: not counted
@@ -380,6 +380,15 @@ def test_with_a_deadline_the_first_job_expected_to_finish_goes_first(tmp_path: P
     entry(6, 10.0, other, precision="bf16-mixed")
     assert cp.expected_seconds(s2r2, root, results, here) == pytest.approx(100_000 / 4.0 * cp.FIT_MARGIN)
     assert cp.expected_seconds(job("curl", 1), root, results, here) is None  # CURL never ran anywhere
+
+    # a task that never ran: another task's rate scaled by the action repeats (cup_catch 4, cartpole 8)
+    cup = cp.Job(ledger.Key("cup_catch", "rad", 1, "default", ""), 100_000, "32-true", [], 10_000, 1, 10_000)
+    assert cp.expected_seconds(cup, root, results, here) == pytest.approx(100_000 / (10.0 * 4 / 8) * cp.FIT_MARGIN)
+    cup.overrides = ["task.action_repeat=8"]
+    assert cp.expected_seconds(cup, root, results, here) == pytest.approx(100_000 / 10.0 * cp.FIT_MARGIN)
+    # a setting that never ran: the default background's runs
+    image = cp.Job(ledger.Key("cartpole_swingup", "rad", 1, "image", ""), 100_000, "32-true", [], 10_000, 1, 10_000)
+    assert cp.expected_seconds(image, root, results, here) == pytest.approx(100_000 / 10.0 * cp.FIT_MARGIN)
 
 
 def test_the_learning_rate_leaves_out_the_warm_up_and_disturbed_rows(tmp_path: Path) -> None:
