@@ -216,17 +216,18 @@ def progress(run_dir: Path) -> int:
 FIT_MARGIN = 1.1
 
 
-def _ledger_rates(results: Path, setting: str) -> dict[str, tuple[int, dict[tuple[str, str, tuple[str, ...]], dict[str, float]]]]:
-    """{task: (its action repeat, {(precision, CPU model, CPU flags): {agent: its fastest training
-    rate}})} over the ledger's finished runs in `setting`: an entry's learning rate where it has
-    one (entries before it: its rate over its wall time)."""
-    out: dict[str, tuple[int, dict[tuple[str, str, tuple[str, ...]], dict[str, float]]]] = {}
+def _ledger_rates(results: Path) -> dict[tuple[str, str], tuple[int, dict[tuple[str, str, tuple[str, ...]], dict[str, float]]]]:
+    """{(setting, task): (the task's action repeat, {(precision, CPU model, CPU flags): {agent: its
+    fastest training rate}})} over the ledger's finished runs: an entry's learning rate where it
+    has one (entries before it: its rate over its wall time)."""
+    out: dict[tuple[str, str], tuple[int, dict[tuple[str, str, tuple[str, ...]], dict[str, float]]]] = {}
     for e in ledger.entries(results):
         m = e.meta
-        if m.get("source") != "run" or not m.get("env_steps_per_s") or m.get("setting", "default") != setting:
+        if m.get("source") != "run" or not m.get("env_steps_per_s"):
             continue
         cpu = m.get("machine", {}).get("cpu", {})
-        _, groups = out.setdefault(str(m.get("task")), (int(m.get("action_repeat") or 0), {}))
+        key = (str(m.get("setting", "default")), str(m.get("task")))
+        _, groups = out.setdefault(key, (int(m.get("action_repeat") or 0), {}))
         group = groups.setdefault((str(m.get("precision")), str(cpu.get("model")), tuple(sorted(cpu.get("flags", [])))), {})
         rate = float(m.get("learning_env_steps_per_s") or m["env_steps_per_s"])
         group[m["agent"]] = max(group.get(m["agent"], 0.0), rate)
@@ -263,16 +264,16 @@ def ledger_rate(job: Job, precision: str, results: Path, cpu: dict[str, Any]) ->
         repeat: int | None = task_action_repeat(job.key.task, job.overrides)
     except ValueError:  # a task this install does not know: nothing to scale by
         repeat = None
+    rates = _ledger_rates(results)
     # a setting that never ran: the default background's runs (the same networks and updates)
     for setting in dict.fromkeys([job.key.setting, "default"]):
-        tasks = _ledger_rates(results, setting)
-        rate = _rate_here(tasks[job.key.task][1], job.key.agent, where) if job.key.task in tasks else None
-        for _, (other_repeat, groups) in sorted(tasks.items()):
-            if rate is None and repeat and other_repeat:
-                other = _rate_here(groups, job.key.agent, where)
-                rate = None if other is None else other * repeat / other_repeat
-        if rate is not None:
-            return rate
+        for task in sorted((t for s_, t in rates if s_ == setting), key=lambda t: (t != job.key.task, t)):  # its own first
+            other_repeat, groups = rates[(setting, task)]
+            if task != job.key.task and not (repeat and other_repeat):
+                continue
+            rate = _rate_here(groups, job.key.agent, where)
+            if rate is not None:
+                return rate if task == job.key.task else rate * repeat / other_repeat  # type: ignore[operator]
     return None
 
 
