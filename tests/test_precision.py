@@ -120,6 +120,22 @@ def test_channels_last_changes_layout_not_values() -> None:
     torch.testing.assert_close(a.critic.encoder(x), b.critic.encoder(x), rtol=1e-4, atol=1e-5)
 
 
+@pytest.mark.parametrize("channels_last", [True, False], ids=["nhwc", "nchw"])
+def test_bf16_input_scaling_is_bitwise_the_fp32_division_then_the_cast(channels_last: bool) -> None:
+    trunk = ConvTrunk(3, 16)
+    trunk.compute_dtype, trunk.channels_last = torch.bfloat16, channels_last
+    obs = torch.arange(256, dtype=torch.uint8).repeat(9).view(3, 3, 16, 16)  # every uint8 value
+    x = trunk.scaled_input(obs)
+    assert x.dtype == torch.bfloat16
+    assert x.is_contiguous(memory_format=torch.channels_last) == channels_last
+    assert torch.equal(x, (obs.float() / 255.0).to(torch.bfloat16))
+    assert obs.max() == 255 and obs.dtype == torch.uint8  # the caller's tensor is untouched
+    # a float input is divided in fp32 (a bf16 cast first would round 200.3 to 200)
+    f = torch.full((1, 3, 16, 16), 200.3)
+    assert trunk.scaled_input(f).dtype == torch.float32
+    torch.testing.assert_close(trunk.scaled_input(f), f / 255.0)
+    assert float(f[0, 0, 0, 0]) == pytest.approx(200.3)
+
 @pytest.mark.parametrize("aux", [False, True], ids=["rad", "s2r"])
 def test_bf16_gradients_agree_with_fp32_per_parameter_group(aux: bool) -> None:
     batch = random_batch(action_dim=2)

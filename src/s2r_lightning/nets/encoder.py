@@ -51,12 +51,23 @@ class ConvTrunk(nn.Module):
 
     def eager_forward(self, obs: torch.Tensor) -> torch.Tensor:
         with encoder_autocast(obs.device, self.compute_dtype):
-            # /255 in fp32 (exact for uint8); autocast casts it for the first conv. The dtype and
-            # layout change are one copy (copy=True: never the caller's tensor, which div_ would
-            # overwrite), divided in place: one image-sized fp32 buffer per pass, not two.
-            fmt = torch.channels_last if self.channels_last else torch.preserve_format
-            x = obs.to(torch.float32, memory_format=fmt, copy=True).div_(255.0)
-            return self.net(x).flatten(1)
+            return self.net(self.scaled_input(obs)).flatten(1)
+
+    def scaled_input(self, obs: torch.Tensor) -> torch.Tensor:
+        """(B, C, H, W) uint8 or float in [0, 255] -> obs / 255 as the first conv takes it: in
+        `compute_dtype` (else fp32) and in NHWC with `channels_last`. Never the caller's tensor
+        (the division is in place on a fresh copy)."""
+        if self.compute_dtype is not None and obs.dtype == torch.uint8:
+            # Cast, divide, then re-lay: the same bits as dividing in fp32 and letting autocast
+            # cast (every uint8 is exact in bf16 and CPU / CUDA bf16 division rounds its fp32
+            # quotient), but one copy fewer and the NCHW -> NHWC transpose moves 2-byte values
+            # (~7 % of a bf16 S2R update on a 2-core CPU).
+            x = obs.to(self.compute_dtype).div_(255.0)
+            return x.contiguous(memory_format=torch.channels_last) if self.channels_last else x
+        # fp32 (exact for uint8; a float input would lose digits in a bf16 cast before the
+        # division); autocast casts it for the first conv. The dtype and layout change are one copy.
+        fmt = torch.channels_last if self.channels_last else torch.preserve_format
+        return obs.to(torch.float32, memory_format=fmt, copy=True).div_(255.0)
 
 
 class FeatureHead(nn.Module):
