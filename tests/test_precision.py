@@ -136,6 +136,19 @@ def test_bf16_input_scaling_is_bitwise_the_fp32_division_then_the_cast(channels_
     torch.testing.assert_close(trunk.scaled_input(f), f / 255.0)
     assert float(f[0, 0, 0, 0]) == pytest.approx(200.3)
 
+
+@pytest.mark.parametrize("prec", ["32-true", "bf16-mixed"])
+def test_in_place_relus_change_no_bit_of_an_update(prec: str) -> None:
+    batch = random_batch(action_dim=2)
+    m = make_module(prec)
+    relus = [r for t in m.modules() if isinstance(t, ConvTrunk) for r in t.net if isinstance(r, torch.nn.ReLU)]
+    assert relus and all(r.inplace for r in relus)
+    in_place = precision.update_gradients(m, batch, seed=3)
+    for r in relus:
+        r.inplace = False
+    copied = precision.update_gradients(m, batch, seed=3)
+    assert set(in_place) == set(copied) and all(torch.equal(in_place[k], copied[k]) for k in copied)
+
 @pytest.mark.parametrize("aux", [False, True], ids=["rad", "s2r"])
 def test_bf16_gradients_agree_with_fp32_per_parameter_group(aux: bool) -> None:
     batch = random_batch(action_dim=2)

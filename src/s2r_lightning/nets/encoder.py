@@ -36,9 +36,11 @@ class ConvTrunk(nn.Module):
 
     def __init__(self, in_channels: int, image_size: int, *, num_layers: int = 4, num_filters: int = 32) -> None:
         super().__init__()
-        layers: list[nn.Module] = [nn.Conv2d(in_channels, num_filters, 3, stride=2), nn.ReLU()]
+        # In-place ReLUs: a conv's backward needs its input, never its output, so the ReLU may
+        # overwrite it (the same bits, no second conv-map buffer to allocate and fill per layer).
+        layers: list[nn.Module] = [nn.Conv2d(in_channels, num_filters, 3, stride=2), nn.ReLU(inplace=True)]
         for _ in range(num_layers - 1):
-            layers += [nn.Conv2d(num_filters, num_filters, 3, stride=1), nn.ReLU()]
+            layers += [nn.Conv2d(num_filters, num_filters, 3, stride=1), nn.ReLU(inplace=True)]
         self.net = nn.Sequential(*layers)
         self.out_dim = num_filters * conv_out_size(image_size, num_layers) ** 2
         self.compute_dtype: torch.dtype | None = None
