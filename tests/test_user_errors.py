@@ -545,3 +545,16 @@ def test_a_sweep_into_one_run_dir_stops_before_any_job(tmp_path: Path) -> None:
     assert proc.returncode == 2
     assert "is the same for every job of this -m sweep" in one_error(proc.stderr)
     assert tree(tmp_path) == []
+
+
+@pytest.mark.parametrize("args", [["task=nope"], ["agent.batch_size=0"], ["--help"]], ids=["task", "value", "help"])
+def test_help_and_a_bad_value_answer_without_the_training_stack(args: list[str], tmp_path: Path) -> None:
+    code = ("import sys\nfrom s2r_lightning.train import main\nsys.argv = ['s2r-train', *sys.argv[1:]]\n"
+            "try:\n    main()\nexcept SystemExit as e:\n    print('exit', e.code)\n"
+            "print('imported:', sorted(m for m in ('lightning', 's2r_lightning.fit') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code, *args], cwd=tmp_path, env=ENV, capture_output=True,
+                         text=True, timeout=300)
+    assert out.stdout.strip().splitlines()[-1] == "imported: []", out.stdout + out.stderr
+    if args != ["--help"]:
+        assert "exit 2" in out.stdout and one_error(out.stderr).startswith("error: ")
+        assert not list(tmp_path.iterdir())  # nothing written
