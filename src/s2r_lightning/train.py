@@ -71,10 +71,10 @@ def _run_job(cfg: DictConfig) -> float | None:
     """Train a validated config; its final mean return, or None for a stopped or failed sweep job."""
     from lightning.pytorch.utilities.exceptions import SIGTERMException
 
-    from s2r_lightning.fit import process_rank
+    from s2r_lightning import fit
 
     try:
-        result = train(cfg)
+        result = fit.train(cfg)  # validated by the caller
     except SIGTERMException:  # Lightning's exit after a SIGTERM stop (checkpoint written)
         stop = sweep_jobs.ends_sweep_on_stop(signal.SIGTERM)
         if stop:
@@ -86,7 +86,7 @@ def _run_job(cfg: DictConfig) -> float | None:
         return _failed(2, f"error: {err}")
     except NonFiniteLossError as err:  # the last good checkpoint is left as it was
         # every rank stops together: rank 0's line says it once
-        return _failed(1, nonfinite_message(err, Path(cfg.run_dir)), quiet=process_rank() > 0)
+        return _failed(1, nonfinite_message(err, Path(cfg.run_dir)), quiet=fit.process_rank() > 0)
     except ResourceError as err:  # disk full: named path, space needed, what is intact
         return _failed(1, f"error: {err}")
     stop = sweep_jobs.ends_sweep_on_stop(result["stopped_by"])
