@@ -63,7 +63,7 @@ class ConvTrunk(nn.Module):
             # Cast, divide, then re-lay: the same bits as dividing in fp32 and letting autocast
             # cast (every uint8 is exact in bf16 and CPU / CUDA bf16 division rounds its fp32
             # quotient), but one copy fewer and the NCHW -> NHWC transpose moves 2-byte values
-            # (~7 % of a bf16 S2R update on a 2-core CPU).
+            # (5-14 % of a bf16 update on a 2-core CPU, docs/benchmarks.md).
             x = obs.to(self.compute_dtype).div_(255.0)
             return x.contiguous(memory_format=torch.channels_last) if self.channels_last else x
         # fp32 (exact for uint8; a float input would lose digits in a bf16 cast before the
