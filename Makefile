@@ -100,14 +100,20 @@ eval: $(STAMP) ## evaluate a checkpoint: make eval CKPT=run_dir/checkpoints/last
 	@test -n "$(CKPT)" || { echo "error: CKPT is required: make eval CKPT=<run_dir>/checkpoints/last.ckpt"; exit 2; }
 	$(PY) -m s2r_lightning.evaluate "$(CKPT)" --episodes $(EPISODES) $(if $(filter command line,$(origin SETTING)),--setting $(SETTING)) $(if $(filter 1 true yes,$(VIDEO)),--video) $(ARGS)
 
-test: $(STAMP) ## the test suite without the slow tier (what CI runs)
-	$(PY) -m pytest -m "not slow" -q
+# Test processes (pytest-xdist): one per core this shell may use (nproc follows the CPU affinity);
+# TEST_WORKERS=0 runs the tests in this process, one after another. Each worker gives torch
+# cores // workers threads (tests/conftest.py), so the workers do not spin against each other.
+TEST_WORKERS ?= $(shell nproc 2>/dev/null || echo 1)
+PYTEST = $(PY) -m pytest -q -n $(TEST_WORKERS) $(if $(filter 0,$(TEST_WORKERS)),,--dist worksteal)
+
+test: $(STAMP) ## the test suite without the slow tier (what CI runs) [TEST_WORKERS=<nproc>]
+	$(PYTEST) -m "not slow"
 
 test-fast: $(STAMP) ## unit tests only, no training runs (day-to-day; minutes)
-	$(PY) -m pytest -m "not slow and not integration" -q
+	$(PYTEST) -m "not slow and not integration"
 
 test-all: $(STAMP) ## fast + slow tests (full smoke runs, resume, DDP)
-	$(PY) -m pytest -q
+	$(PYTEST)
 
 lint: $(STAMP) ## ruff
 	$(PY) -m ruff check src callbacks tests benchmarks

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 import time
@@ -9,6 +10,7 @@ from pathlib import Path
 
 import pytest
 
+from s2r_lightning import threads
 from s2r_lightning.compare import metric_rows
 
 CASES = [(a, "default") for a in ("s2r", "rad", "pixel_sac", "state_sac")] + [
@@ -30,7 +32,9 @@ def test_smoke_preset_under_three_minutes(tmp_path: Path, agent: str, setting: s
     )
     elapsed = time.perf_counter() - t0
     assert proc.returncode == 0, proc.stderr[-3000:]
-    assert elapsed < 180, f"smoke preset took {elapsed:.0f} s"
+    # three minutes on a machine of its own; a pytest-xdist worker shares the cores with the others
+    budget = 180 * int(os.environ.get(threads.SHARING_ENV, "1"))
+    assert elapsed < budget, f"smoke preset took {elapsed:.0f} s (allowed: {budget} s)"
     ckpts = sorted(p.name for p in (run_dir / "checkpoints").glob("step_*.ckpt"))
     assert ckpts == ["step_000000500.ckpt", "step_000001000.ckpt"]  # a periodic one before the end
     rows = metric_rows(run_dir)

@@ -3,6 +3,7 @@ process's cores by the jobs sharing them."""
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pytest
@@ -65,3 +66,14 @@ def test_a_bad_matmul_precision_names_the_field(value: object) -> None:
     cfg.trainer.matmul_precision = value
     with pytest.raises(ConfigError, match="trainer.matmul_precision.*highest, high, medium"):
         validate(cfg)
+
+
+def test_each_test_worker_leaves_the_other_cores_to_the_other_workers() -> None:
+    """Under pytest-xdist (`make test`), a worker and the runs it starts take cores // workers
+    threads: with torch's default each of them would spin on every core."""
+    workers = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "0") or 0)
+    if workers <= 1:
+        pytest.skip("checks the pytest-xdist workers of `make test`; this session runs in one process")
+    assert os.environ[threads.SHARING_ENV] == str(workers)
+    assert threads.resolve("auto") == max(1, threads.affinity_cores() // workers)
+    assert torch.get_num_threads() == threads.resolve("auto")
