@@ -162,3 +162,27 @@ def test_episodes_per_evaluation_in_words() -> None:
     assert episodes_text([rec(10), rec(5)]) == "5 or 10 episodes per evaluation (each run's in its eval.csv)"
     assert episodes_text([rec(10), rec(None)]) == "10 episodes per evaluation where recorded"
     assert episodes_text([rec(None)]) == "episodes per evaluation not recorded"
+
+
+def test_a_variant_is_paired_with_its_own_agent(tmp_path: Path) -> None:
+    from s2r_lightning.report import report
+
+    root = tmp_path / "results"
+    for seed, (plain, shared) in enumerate([(600, 700), (700, 650), (500, 620)], start=1):
+        entry(root, "rad", seed, [0, 100, 300])
+        entry(root, "s2r", seed, [0, 100, plain], precision="bf16-mixed")
+        entry(root, "s2r", seed, [0, 100, shared], precision="bf16-mixed", variant="shared_crop")
+    entry(root, "s2r", 1, [0, 100, 999], date="2026-11-01")  # 32-true: not the partner of a bf16 run
+    entry(root, "s2r", 4, [0, 100, 800], precision="bf16-mixed", variant="shared_crop")  # no partner
+    summary = summarise(scan(root), [100000], reps=200)
+    vs = summary["cartpole_swingup/s2r+shared_crop/default"]["columns"]["100000"]["vs_base"]
+    assert vs["seeds"] == [1, 2, 3] and vs["ahead"] == 2
+    assert vs["mean"] == pytest.approx((100 - 50 + 120) / 3)
+    assert summary["cartpole_swingup/s2r/default"]["columns"]["100000"]["vs_base"] is None  # not a variant
+    assert summary["cartpole_swingup/s2r+shared_crop/default"]["columns"]["100000"]["vs_rad"]["n"] == 3
+    docs = tmp_path / "b.md"
+    docs.write_text("<!-- results:begin -->\n<!-- results:end -->\n")
+    report(root, tmp_path / "out", [100000], reps=50, docs=docs)
+    row = next(ln for ln in docs.read_text().splitlines() if ln.startswith("| cartpole_swingup | s2r+shared_crop | s2r |"))
+    assert "s1: 700 vs 600, s2: 650 vs 700, s3: 620 vs 500" in row and "+57 ± 54 (2 of 3)" in row
+    assert "Variants against their own agent" in (tmp_path / "out" / "report.md").read_text()

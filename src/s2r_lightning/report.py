@@ -21,7 +21,8 @@ results-ledger entry (a folder holding run.json: s2r_lightning.ledger), groups t
   a 95 % bootstrap CI (rliable), and, for every agent with a `rad` group on the same task and
   setting, the paired-by-seed difference (agent minus RAD: mean +- s.e. of the per-seed
   differences, and in how many seeds the agent is ahead; RAD's run of a seed in the agent's
-  precision where it has one). A seed with runs in several precisions counts once per column:
+  precision where it has one); for a variant group (`agent+variant`) also the paired difference to
+  its own agent (variant minus agent), the A/B it exists for. A seed with runs in several precisions counts once per column:
   the group's most common precision is taken among its runs that reached the column. A run
   directory under a folder named `<agent>+<variant>` (the campaign's layout) is in that group;
 - with at least two tasks: aggregate scores per column with rliable (IQM of returns / 1000 with
@@ -254,16 +255,19 @@ def summarise(runs: list[RunRecord], columns: list[int], reps: int = 2000) -> di
             entry["columns"][str(c)] = col
         out["/".join(group)] = entry
     for e in out.values():  # paired by seed against RAD of the same task and setting
-        base = out.get(f"{e['task']}/rad/{e['setting']}")
+        rad = out.get(f"{e['task']}/rad/{e['setting']}")
+        # a variant (agent+variant) also against its own agent: the A/B the variant exists for
+        base = out.get(f"{e['task']}/{e['agent'].split('+')[0]}/{e['setting']}") if "+" in e["agent"] else None
         for c, col in e["columns"].items():
-            if base is None or e["agent"] == "rad":
-                col["vs_rad"] = None
-                continue
-            # RAD's run of the seed in the agent's precision where there is one, else its counted run
-            rad = base["columns"][c]
-            partner = {s: rad["by_precision"].get(s, {}).get(col["precision"].get(s, ""), v) for s, v in rad["values"].items()}
-            col["vs_rad"] = paired(col["values"], partner)
+            col["vs_rad"] = None if rad is None or e["agent"] == "rad" else paired(col["values"], partner_values(rad["columns"][c], col))
+            col["vs_base"] = None if base is None else paired(col["values"], partner_values(base["columns"][c], col))
     return out
+
+
+def partner_values(base: dict[str, Any], col: dict[str, Any]) -> dict[int, float]:
+    """{seed: value} of the base group's column to pair `col` with: the base's run of a seed in
+    the precision of `col`'s run where it has one, else the base's counted run."""
+    return {s: base["by_precision"].get(s, {}).get(col["precision"].get(s, ""), v) for s, v in base["values"].items()}
 
 
 PRECISION_MARK = {"32-true": "f", "bf16-mixed": "b"}
@@ -317,6 +321,28 @@ def table_lines(summary: dict[str, Any], columns: list[int], short: str = "not_r
         lines += ["", f"Runs that {what} (not in its figures):", ""]
         lines += [f"- {c // 1000}k, {e['task']} / {e['agent']} / {e['setting']}: {s}" for e, c, s in missing]
     return lines
+
+
+def variant_lines(summary: dict[str, Any], columns: list[int]) -> list[str]:
+    """Per variant group (`agent+variant`) with runs of its base agent on the same seeds: at each
+    column the per-seed values of both and the paired difference (variant minus base: mean ± s.e.
+    of the per-seed differences, seeds where the variant is ahead). [] when there is none."""
+    rows = []
+    for e in summary.values():
+        base = summary.get(f"{e['task']}/{e['agent'].split('+')[0]}/{e['setting']}")
+        for c in columns:
+            col = e["columns"][str(c)]
+            d = col.get("vs_base")
+            if base is None or not d:
+                continue
+            partner = partner_values(base["columns"][str(c)], col)
+            per = ", ".join(f"s{s}: {col['values'][s]:.0f} vs {partner[s]:.0f}" for s in d["seeds"])
+            rows.append(f"| {e['task']} | {e['agent']} | {base['agent']} | {e['setting']} | {c // 1000}k | {per} | "
+                        f"{_pm(d['mean'], d['se'], d['n'], sign=True)} ({d['ahead']} of {d['n']}) |")
+    if not rows:
+        return []
+    return ["| task | variant | against | setting | env steps | per seed: variant vs against | variant minus against, paired (seeds ahead) |",
+            "|---|---|---|---|---|---|---|", *rows]
 
 
 def summary_lines(summary: dict[str, Any], column: int) -> list[str]:
@@ -609,6 +635,10 @@ def docs_lines(root: Path, runs: list[RunRecord], summary: dict[str, Any], colum
     for c in columns:
         lines += [f"**At {c // 1000}k env steps**", "", *table_lines(summary, [c], short="short_of_budget"), ""]
     lines += [f"![{p.stem}]({os.path.relpath(p, docs.parent)})" for p in pngs if p.stem != "curves_grid"]
+    variants = variant_lines(summary, columns)
+    if variants:
+        lines += ["", "**Variants against their own agent** (the same seeds, each pair in one precision where "
+                  "both have it; the variant's overrides are in the campaign plan's `variants`)", "", *variants]
     latent = next_latent_lines(runs)
     if latent:
         lines += ["", "**S2R's next-latent prediction** (joint predictor, mean over each evaluation interval "
@@ -649,6 +679,10 @@ def report(root: Path, out: Path, columns: list[int], reps: int = 2000, docs: Pa
         lines += ["", *(f"![profile]({p.name})" for p in sorted(out.glob("profiles_*.png"))), ""]
     elif "skipped" in agg:
         lines += [f"Aggregate scores: skipped ({agg['skipped']}).", ""]
+    variants = variant_lines(summary, columns)
+    if variants:
+        lines += ["## Variants against their own agent", "", "Paired by seed, each pair in one precision where both "
+                  "have it.", "", *variants, ""]
     latent = next_latent_lines(runs)
     if latent:
         lines += ["## S2R's next-latent prediction", "",
