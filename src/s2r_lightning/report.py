@@ -257,11 +257,16 @@ def summarise(runs: list[RunRecord], columns: list[int], reps: int = 2000) -> di
     for e in out.values():  # paired by seed against RAD of the same task and setting
         rad = out.get(f"{e['task']}/rad/{e['setting']}")
         # a variant (agent+variant) also against its own agent: the A/B the variant exists for
-        base = out.get(f"{e['task']}/{e['agent'].split('+')[0]}/{e['setting']}") if "+" in e["agent"] else None
+        base = out.get(own_agent_key(e))
         for c, col in e["columns"].items():
             col["vs_rad"] = None if rad is None or e["agent"] == "rad" else paired(col["values"], partner_values(rad["columns"][c], col))
             col["vs_base"] = None if base is None else paired(col["values"], partner_values(base["columns"][c], col))
     return out
+
+
+def own_agent_key(e: dict[str, Any]) -> str:
+    """The summary key of a variant group's own agent (`s2r+shared_crop` -> `s2r`); "" for a plain agent."""
+    return f"{e['task']}/{e['agent'].split('+')[0]}/{e['setting']}" if "+" in e["agent"] else ""
 
 
 def partner_values(base: dict[str, Any], col: dict[str, Any]) -> dict[int, float]:
@@ -329,7 +334,7 @@ def variant_lines(summary: dict[str, Any], columns: list[int]) -> list[str]:
     of the per-seed differences, seeds where the variant is ahead). [] when there is none."""
     rows = []
     for e in summary.values():
-        base = summary.get(f"{e['task']}/{e['agent'].split('+')[0]}/{e['setting']}")
+        base = summary.get(own_agent_key(e))
         for c in columns:
             col = e["columns"][str(c)]
             d = col.get("vs_base")
