@@ -186,3 +186,33 @@ def test_a_variant_is_paired_with_its_own_agent(tmp_path: Path) -> None:
     row = next(ln for ln in docs.read_text().splitlines() if ln.startswith("| cartpole_swingup | s2r+shared_crop | s2r |"))
     assert "s1: 700 vs 600, s2: 650 vs 700, s3: 620 vs 500" in row and "+57 ± 54 (2 of 3)" in row
     assert "Variants against their own agent" in (tmp_path / "out" / "report.md").read_text()
+
+
+def test_an_entry_keeps_its_config_and_a_group_that_mixes_configs_is_named(tmp_path: Path) -> None:
+    from s2r_lightning.report import config_differences, report
+
+    root = tmp_path / "results"
+    for seed, share in [(1, False), (2, False), (3, True)]:
+        run = tmp_path / "runs" / f"seed_{seed}"
+        run.mkdir(parents=True)
+        trainer = "\ntrainer:\n  threads: 2" if seed == 1 else ""  # how it ran: not the experiment
+        extra = "\n  schema_added_later: 1" if seed == 2 else ""  # a key only one config has
+        (run / "config.yaml").write_text(f"steps: 100000\ntask:\n  name: cartpole_swingup\n  action_repeat: 8\n"
+                                         f"agent:\n  name: s2r\n  share_next_crop: {str(share).lower()}{extra}\n"
+                                         f"seed: {seed}{trainer}\n")
+        (run / "eval.csv").write_text("env_step,updates,episodes,return_mean\n0,0,0,10\n100000,12000,100,600\n")
+        (run / "metrics.csv").write_text("env_step,perf/elapsed_s\n100000,1000.0\n")
+        dest = ledger.record(run, root, ledger.Key("cartpole_swingup", "s2r", seed), command=["train"], overrides=[],
+                             repo=tmp_path, precision="bf16-mixed")
+        assert (dest / "config.yaml").read_text() == (run / "config.yaml").read_text()
+    entry(root, "s2r", 4, [0, 100, 500], precision="bf16-mixed", source="transcribed")  # no config: not compared
+    runs = scan(root)
+    assert len(runs) == 4  # the entries' config.yaml files are not taken for run directories
+    lines = config_differences(runs)
+    assert lines == ["- cartpole_swingup / s2r / default: `agent.share_next_crop`: false (s1, s2), true (s3)"]
+    assert config_differences([r for r in runs if r.seed != 3]) == []
+    docs = tmp_path / "b.md"
+    docs.write_text("<!-- results:begin -->\n<!-- results:end -->\n")
+    out = report(root, tmp_path / "out", [100000], reps=50, docs=docs)
+    assert out["config_differences"] == lines and lines[0] in docs.read_text()
+    assert lines[0] in (tmp_path / "out" / "report.md").read_text()

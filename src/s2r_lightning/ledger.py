@@ -10,6 +10,8 @@ One entry is a folder `<root>/<task>/<agent>[+<variant>]/<setting>/<precision>/s
   `record`), `transcribed` (copied from a published table of an earlier run whose directory is
   gone: evaluation means and stds only) or `reference_implementation` (another project's code
   run outside this repository; its command is recorded, its code never enters the repository).
+- `config.yaml`: the run's resolved configuration (runs only), so an entry says what it ran
+  even after a default changes.
 - `eval.csv`: one row per evaluation, every episode's return when known (the run's own eval.csv).
 - `train.csv`: `env_step,return` of every training episode (runs only).
 - `diagnostics.csv`: the mean of every logged `train/*` metric (losses and their terms, alpha,
@@ -36,6 +38,7 @@ from s2r_lightning import diagnostics
 from s2r_lightning.budget import final_step
 
 RUN_JSON = "run.json"
+CONFIG_YAML = "config.yaml"
 DIAGNOSTICS_CSV = "diagnostics.csv"
 #: the final checkpoint evaluated in other background settings: {setting: evaluate's JSON, trimmed}
 GENERALISATION_JSON = "generalisation.json"
@@ -77,6 +80,17 @@ class Entry:
     @property
     def env_steps(self) -> int:
         return int(self.meta.get("env_steps", 0))
+
+    @property
+    def config(self) -> dict[str, Any] | None:
+        """The run's resolved configuration (None for an entry without one: a transcribed run)."""
+        from omegaconf import OmegaConf
+
+        path = self.path / CONFIG_YAML
+        if not path.is_file():
+            return None
+        cfg = OmegaConf.to_container(OmegaConf.load(path), resolve=True)
+        return cfg if isinstance(cfg, dict) else None
 
     @property
     def generalisation(self) -> dict[str, dict[str, Any]]:
@@ -207,6 +221,7 @@ def record(run_dir: Path, root: Path, key: Key, *, command: list[str], overrides
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir(parents=True)
     shutil.copyfile(run_dir / "eval.csv", tmp / "eval.csv")
+    shutil.copyfile(run_dir / "config.yaml", tmp / CONFIG_YAML)
     train = train_returns(run_dir / "metrics.csv")
     with (tmp / "train.csv").open("w", newline="") as f:
         w = csv.writer(f)

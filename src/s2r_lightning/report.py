@@ -70,6 +70,7 @@ class RunRecord:
     generalisation: dict[str, dict[str, Any]] = field(default_factory=dict)  # setting -> final checkpoint's result
     episodes: int | None = None  # episodes per evaluation (None: not recorded)
     budget: int | None = None  # the env steps the run was to train (None: not recorded)
+    settings: dict[str, Any] | None = None  # experiment_settings of its config (None: not recorded)
 
     @property
     def group(self) -> tuple[str, str, str]:
@@ -116,8 +117,8 @@ def scan(root: Path) -> list[RunRecord]:
     runs = []
     for config in sorted(root.rglob("config.yaml")):
         d = config.parent
-        if not (d / "metrics.csv").is_file() or "abandoned_start" in d.parts:
-            continue
+        if not (d / "metrics.csv").is_file() or (d / ledger.RUN_JSON).is_file() or "abandoned_start" in d.parts:
+            continue  # not a run directory (a ledger entry keeps its run's config.yaml too)
         cfg = OmegaConf.load(config)
         repeat = cfg.task.get("action_repeat") or 1
         agent = str(cfg.agent.name)
@@ -129,7 +130,8 @@ def scan(root: Path) -> list[RunRecord]:
                               int(repeat), read_curve(d / "metrics.csv"),
                               precision=str(OmegaConf.select(cfg, "trainer.precision", default="?")),
                               episodes=int(episodes) if episodes is not None else None,
-                              budget=int(budget) if budget is not None else None))
+                              budget=int(budget) if budget is not None else None,
+                              settings=experiment_settings(OmegaConf.to_container(cfg, resolve=True))))
     for e in ledger.entries(root):
         m = e.meta
         evals = {float(r["env_step"]): float(r["return_mean"]) for r in e.evals
@@ -140,8 +142,56 @@ def scan(root: Path) -> list[RunRecord]:
                               precision=str(m.get("precision", "?")), source=str(m.get("source", "run")),
                               date=str(m.get("date", "")), meta=m, generalisation=e.generalisation,
                               episodes=max(counts) if len(counts) == 1 else None,
-                              budget=int(m["budget_env_steps"]) if m.get("budget_env_steps") else None))
+                              budget=int(m["budget_env_steps"]) if m.get("budget_env_steps") else None,
+                              settings=experiment_settings(e.config)))
     return sorted(runs, key=lambda r: (r.group, r.seed, str(r.path)))
+
+
+#: the config sections that define the experiment; the rest (trainer, logger, checkpoint, paths)
+#: say how it was run, and seed and precision are columns of their own
+EXPERIMENT_SECTIONS = ("task", "agent", "setting", "env", "replay", "steps")
+
+
+def experiment_settings(cfg: Any) -> dict[str, Any] | None:
+    """{dotted key: value} of a resolved config's experiment sections (None without a config)."""
+    if not isinstance(cfg, dict):
+        return None
+    out: dict[str, Any] = {}
+
+    def walk(prefix: str, value: Any) -> None:
+        if isinstance(value, dict):
+            for k, v in value.items():
+                walk(f"{prefix}.{k}", v)
+        else:
+            out[prefix] = value
+
+    for section in EXPERIMENT_SECTIONS:
+        if section in cfg:
+            walk(section, cfg[section])
+    return out
+
+
+def config_differences(runs: list[RunRecord]) -> list[str]:
+    """One line per group whose counted runs did not all run the same experiment: each setting
+    they all record that differs, with the seeds of each value (`agent.share_next_crop: false
+    (s1, s2), true (s3)`). Keys only some configs have (the schema grew) and runs without a
+    recorded config (transcribed) are left out. [] when every group is uniform."""
+    lines = []
+    for group in sorted({r.group for r in runs}):
+        known = [r for r in one_per_seed([r for r in runs if r.group == group]) if r.settings is not None]
+        if len(known) < 2:
+            continue
+        shared = set.intersection(*(set(r.settings or {}) for r in known))
+        diffs = []
+        for key in sorted(shared):
+            seeds: dict[str, list[int]] = {}
+            for r in known:
+                seeds.setdefault(json.dumps((r.settings or {})[key]), []).append(r.seed)
+            if len(seeds) > 1:
+                diffs.append(f"`{key}`: " + ", ".join(f"{v} ({', '.join(f's{s}' for s in ss)})" for v, ss in seeds.items()))
+        if diffs:
+            lines.append(f"- {' / '.join(group)}: " + "; ".join(diffs))
+    return lines
 
 
 def one_per_seed(members: list[RunRecord], among: list[RunRecord] | None = None) -> list[RunRecord]:
@@ -640,6 +690,10 @@ def docs_lines(root: Path, runs: list[RunRecord], summary: dict[str, Any], colum
     for c in columns:
         lines += [f"**At {c // 1000}k env steps**", "", *table_lines(summary, [c], short="short_of_budget"), ""]
     lines += [f"![{p.stem}]({os.path.relpath(p, docs.parent)})" for p in pngs if p.stem != "curves_grid"]
+    mixed = config_differences(runs)
+    if mixed:
+        lines += ["", "**Groups whose seeds ran different configurations** (each run's config.yaml in the ledger; "
+                  "their figures above pool these)", "", *mixed]
     variants = variant_lines(summary, columns)
     if variants:
         lines += ["", "**Variants against their own agent** (the same seeds, each pair in one precision where "
@@ -684,6 +738,10 @@ def report(root: Path, out: Path, columns: list[int], reps: int = 2000, docs: Pa
         lines += ["", *(f"![profile]({p.name})" for p in sorted(out.glob("profiles_*.png"))), ""]
     elif "skipped" in agg:
         lines += [f"Aggregate scores: skipped ({agg['skipped']}).", ""]
+    mixed = config_differences(runs)
+    if mixed:
+        lines += ["## Groups whose seeds ran different configurations", "", "From each run's config.yaml; the "
+                  "tables above pool these seeds.", "", *mixed, ""]
     variants = variant_lines(summary, columns)
     if variants:
         lines += ["## Variants against their own agent", "", "Paired by seed, each pair in one precision where both "
@@ -705,7 +763,7 @@ def report(root: Path, out: Path, columns: list[int], reps: int = 2000, docs: Pa
         write_block(docs, "results", docs_lines(root, runs, summary, columns, pngs, docs))
     if summary_into is not None:
         write_block(summary_into, "results-summary", summary_lines(summary, max(columns)))
-    return {"runs": len(runs), "summary": summary, "aggregate": agg, "report": str(out / "report.md"),
+    return {"runs": len(runs), "summary": summary, "aggregate": agg, "config_differences": mixed, "report": str(out / "report.md"),
             "pngs": [str(p) for p in pngs]}
 
 
