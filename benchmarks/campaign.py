@@ -32,7 +32,11 @@ variant) and `generalise`.
 
 Jobs at a time: `--jobs` (default: the plan's `jobs_at_a_time`). Each job runs with
 `trainer.threads=auto` and S2R_JOBS_SHARING_CPUS=<jobs>, i.e. cores // jobs torch threads.
-`benchmarks/concurrency.py` measures which setting gives the most env steps per second.
+`benchmarks/concurrency.py --record` measures which setting gives the most env steps per second
+and keeps the measurement in `benchmarks/concurrency/`; `jobs_at_a_time: auto` takes the number
+of jobs with the highest throughput in the measurements of this machine class (CPU model, its
+bf16 flags, the cores in the affinity, the precision the plan's `auto` resolves to; the geometric
+mean over the agents measured), and 1 where there is none (or on a GPU).
 
 Code: the jobs run the committed code of HEAD at the campaign's start, not the working tree: a
 snapshot of `src/s2r_lightning`, `callbacks` and `conf` at that commit (under the root, put first
@@ -89,6 +93,7 @@ from s2r_lightning.evaluate import SETTINGS  # what --setting takes
 REPO = Path(__file__).resolve().parents[1]
 DEFAULT_PLAN = REPO / "benchmarks" / "campaign_plan.yaml"
 DEFAULT_RESULTS = REPO / "benchmarks" / "results"
+CONCURRENCY = REPO / "benchmarks" / "concurrency"  # benchmarks/concurrency.py --record writes here
 DEFAULT_ROOT = Path(os.environ.get("S2R_CAMPAIGN_ROOT", "~/s2r-runs/campaign")).expanduser()
 STATE = "campaign.json"  # in the root: the campaign's pid and its jobs' pids (pause / continue / status)
 PAUSED = "paused.json"  # in the root while paused: when, and the run directories of the jobs stopped
@@ -126,8 +131,8 @@ class Job:
 JOB_KEYS = {"task", "agent", "seed", "setting", "variant", "precision", "steps", "set", "generalise"}
 
 
-def load_plan(path: Path) -> tuple[list[Job], int]:
-    """The plan's jobs in priority order and its jobs_at_a_time."""
+def load_plan(path: Path) -> tuple[list[Job], int | str]:
+    """The plan's jobs in priority order and its jobs_at_a_time (an integer or `auto`)."""
     from omegaconf import OmegaConf
     from omegaconf.errors import OmegaConfBaseException
 
@@ -171,7 +176,58 @@ def load_plan(path: Path) -> tuple[list[Job], int]:
     dup = next((n for n in names if names.count(n) > 1), None)
     if dup:
         raise PlanError(f"{path}: job {dup} appears twice")
-    return jobs, int(plan.get("jobs_at_a_time", 1))
+    slots = plan.get("jobs_at_a_time", 1)
+    if slots != "auto" and not (isinstance(slots, int) and not isinstance(slots, bool) and slots >= 1):
+        raise PlanError(f"{path}: jobs_at_a_time={slots!r} is invalid; allowed: an integer >= 1 or auto")
+    return jobs, slots
+
+
+def measured_jobs_at_a_time(cpu: dict[str, Any], precision: str, cores: int,
+                            folder: Path = CONCURRENCY) -> tuple[int, list[Path]]:
+    """(jobs at a time, the measurements it comes from): among `benchmarks/concurrency.py`'s
+    recorded JSONs of this CPU class (model and bf16 flags), core count and precision, the number
+    of jobs whose configuration `trainer.threads=auto` gives (cores // jobs threads each) had the
+    highest throughput relative to one job alone, as a geometric mean over the measurements that
+    have every such number; (1, []) without a measurement."""
+    import math
+
+    found: list[tuple[Path, dict[int, float]]] = []
+    for path in sorted(folder.glob("*.json")) if folder.is_dir() else []:
+        m = json.loads(path.read_text())
+        mcpu = m.get("cpu", {})
+        if (mcpu.get("model"), sorted(mcpu.get("flags", [])), m.get("cores"), m.get("precision")) != \
+                (cpu.get("model"), sorted(cpu.get("flags", [])), cores, precision):
+            continue
+        ratios = {int(c["jobs"]): float(c["throughput_vs_alone"]) for c in m.get("configs", [])
+                  if str(c.get("threads")) == str(max(1, cores // int(c["jobs"])))}
+        if ratios:
+            found.append((path, ratios))
+    if not found:
+        return 1, []
+    shared = set.intersection(*(set(r) for _, r in found))
+    score = {j: math.prod(r[j] for _, r in found) ** (1 / len(found)) for j in shared}
+    return (max(score, key=lambda j: (score[j], -j)) if score else 1), [p for p, _ in found]
+
+
+def resolve_jobs_at_a_time(slots: int | str) -> int:
+    """The plan's `jobs_at_a_time` as a number: `auto` -> measured_jobs_at_a_time on this machine
+    (1 on a GPU: the measurements are of CPU runs), said in one line."""
+    if slots != "auto":
+        return int(slots)
+    import torch
+
+    from s2r_lightning.machine import cpu_info
+    from s2r_lightning.threads import affinity_cores
+
+    if torch.cuda.is_available():
+        print("[campaign] jobs_at_a_time auto: 1 (a GPU: no concurrency measurement applies)", flush=True)
+        return 1
+    precision, cores = machine_precision(), affinity_cores()
+    n, sources = measured_jobs_at_a_time(cpu_info(), precision, cores)
+    why = (f"the best of {', '.join(p.name for p in sources)}" if sources else
+           "no measurement of this machine class in benchmarks/concurrency/ (benchmarks/concurrency.py --record)")
+    print(f"[campaign] jobs_at_a_time auto: {n} ({cores} cores, {precision}; {why})", flush=True)
+    return n
 
 
 # ---------------------------------------------------------------------------------------- state
@@ -837,7 +893,8 @@ def main(argv: list[str] | None = None) -> int:
             return 0
         if a.action == "run":
             stop_after_s = None if a.stop_after is None else a.stop_after * 60
-            Campaign(jobs, root, results, a.jobs or slots, a.commit, stop_after_s).run(working_tree=a.working_tree)
+            n = a.jobs or resolve_jobs_at_a_time(slots)
+            Campaign(jobs, root, results, n, a.commit, stop_after_s).run(working_tree=a.working_tree)
     except PlanError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2

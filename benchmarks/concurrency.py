@@ -1,9 +1,11 @@
 """Concurrency: how many training jobs at a time give the most env steps per second on this machine.
 
-    python benchmarks/concurrency.py [--quick] [--agent rad] [--steps 4000] [--configs 1x2 2x1 2xdefault]
+    python benchmarks/concurrency.py [--quick] [--agent rad] [--steps 4000] [--precision auto]
+                                     [--configs 1x2 2x1 2xdefault]
 
 Each configuration `JxT` starts J identical training runs at once (the training CLI, RAD's
-cartpole_swingup settings at full network and batch size, seeds 1..J), each with T torch threads
+cartpole_swingup settings at full network and batch size, seeds 1..J, in `--precision`: `auto`,
+the campaign's, resolves to this machine's bf16-mixed or 32-true), each with T torch threads
 (`trainer.threads=T`; `default` = torch's own default, one per core, which is what a run without
 the setting gets), and measures every run's training wall time (`perf/elapsed_s`, from the
 first update to the end: no start-up, no imports). Figures per configuration:
@@ -15,7 +17,11 @@ first update to the end: no start-up, no imports). Figures per configuration:
 `best_jobs_at_a_time` is the J of the highest throughput: the value for the campaign plan's
 `jobs_at_a_time` on this machine. Nothing else heavy may run beside it (pause a campaign with
 `python benchmarks/campaign.py pause`). `--quick`: 800 env steps, 50 random policy steps (the
-pipeline check, ~3 minutes on 2 cores). The last printed line is one JSON object.
+pipeline check, ~3 minutes on 2 cores). `--record` also writes the JSON into
+`benchmarks/concurrency/` (`<date>_<agent>_<precision>_<cpu>_<cores>c.json`), where the
+campaign's `jobs_at_a_time: auto` finds the measurements of its machine class (`--quick` runs are
+not recorded: their mix of random and learning steps is not a training run's). The last printed
+line is one JSON object.
 """
 
 from __future__ import annotations
@@ -23,6 +29,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import subprocess
 import tempfile
 import time
@@ -35,6 +42,7 @@ from s2r_lightning.machine import cpu_info
 from s2r_lightning.threads import affinity_cores
 
 REPO = Path(__file__).resolve().parents[1]
+RECORDS = REPO / "benchmarks" / "concurrency"
 
 
 def parse_config(text: str) -> tuple[int, str]:
@@ -54,7 +62,7 @@ def measure(jobs: int, threads: str, a: argparse.Namespace, work: Path) -> dict[
         cmd = train_command([f"task={a.task}", f"agent={a.agent}", f"seed={seed}", f"steps={a.steps}",
                              f"agent.init_steps={a.init_steps}", f"eval.every={10 * a.steps}", "eval.episodes=1",
                              "eval.video=false", "logger.progress=false", "logger.tensorboard=false",
-                             f"checkpoint.every={10 * a.steps}", f"run_dir={run_dir}", "trainer.precision=32-true"])
+                             f"checkpoint.every={10 * a.steps}", f"run_dir={run_dir}", f"trainer.precision={a.precision}"])
         if threads != "default":
             cmd.append(f"trainer.threads={threads}")
         else:  # torch's own default: as many threads as cores, whatever else runs
@@ -80,7 +88,16 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--steps", type=int, default=4000, help="env steps per run (cartpole: 8 per policy step)")
     p.add_argument("--init-steps", type=int, default=100, help="random policy steps before the first update")
     p.add_argument("--configs", nargs="+", default=None, help="JxT configurations (default: 1x<cores> 2x1 2xdefault)")
+    p.add_argument("--record", action="store_true", help="keep the JSON in benchmarks/concurrency/ for the campaign")
+    p.add_argument("--precision", default="auto", choices=["auto", "32-true", "bf16-mixed"],
+                   help="trainer.precision of every run (auto: the machine's, as the campaign runs)")
     a = p.parse_args(argv)
+    if a.precision == "auto":
+        import torch
+
+        from s2r_lightning import precision
+
+        a.precision = precision.resolve("auto", torch.device("cpu"))
     cores = affinity_cores()
     if a.quick:
         a.steps, a.init_steps = 800, 50
@@ -105,12 +122,28 @@ def main(argv: list[str] | None = None) -> None:
     for r in results:
         print(f"| {r['jobs']} x {r['threads']} threads | {', '.join(f'{s:.0f}' for s in r['per_job_s'])} | "
               f"{r['slowdown']:.2f}x | {r['throughput']:.1f} | {r['throughput_vs_alone']:.2f}x |")
-    print(json.dumps({"agent": a.agent, "task": a.task, "steps": a.steps, "init_steps": a.init_steps, "cores": cores,
-                      "cpu": cpu_info(), "quick": a.quick, "configs": results, "best_jobs_at_a_time": best["jobs"],
-                      "best_config": f"{best['jobs']}x{best['threads']}",
-                      "two_jobs_each_within_2.2x": all(r["slowdown"] <= 2.2 for r in results if r["jobs"] == 2
-                                                      and r["threads"] != "default"),
-                      "date": time.strftime("%Y-%m-%d")}))
+    out = {"agent": a.agent, "task": a.task, "steps": a.steps, "init_steps": a.init_steps, "cores": cores,
+           "precision": a.precision, "cpu": cpu_info(), "quick": a.quick, "configs": results,
+           "best_jobs_at_a_time": best["jobs"], "best_config": f"{best['jobs']}x{best['threads']}",
+           "two_jobs_each_within_2.2x": all(r["slowdown"] <= 2.2 for r in results
+                                            if r["jobs"] == 2 and r["threads"] != "default"),
+           "date": time.strftime("%Y-%m-%d")}
+    if a.record and not a.quick:
+        out["recorded"] = str(record(out).relative_to(REPO))
+    print(json.dumps(out))
+
+
+def record(out: dict[str, Any], folder: Path = RECORDS) -> Path:
+    """Write one measurement where the campaign looks for it; returns its path (a second
+    measurement of the same kind on the same day gets a numbered name, nothing is overwritten)."""
+    slug = re.sub(r"[^a-z0-9]+", "-", f"{out['cpu']['model']} {' '.join(out['cpu']['flags'])}".lower()).strip("-")
+    folder.mkdir(parents=True, exist_ok=True)
+    stem = f"{out['date']}_{out['agent']}_{out['precision']}_{slug}_{out['cores']}c"
+    path, n = folder / f"{stem}.json", 2
+    while path.exists():
+        path, n = folder / f"{stem}_{n}.json", n + 1
+    path.write_text(json.dumps(out, indent=1) + "\n")
+    return path
 
 
 if __name__ == "__main__":

@@ -23,12 +23,12 @@ REPO = BENCHMARKS.parent
 TINY_SET = [a for a in TINY if not a.startswith(("steps=", "eval.every=", "checkpoint.every=", "eval.episodes="))]
 
 
-def write_plan(path: Path, jobs: list[dict], **defaults: object) -> Path:
+def write_plan(path: Path, jobs: list[dict], jobs_at_a_time: object = 1, **defaults: object) -> Path:
     import yaml  # PyYAML comes with omegaconf
 
     d = {"steps": 240, "eval_every": 80, "eval_episodes": 1, "checkpoint_every": 80, **defaults}
-    path.write_text(yaml.safe_dump({"defaults": d, "jobs_at_a_time": 1, "variants": {"wide": ["agent.hidden_dim=48"]},
-                                    "jobs": jobs}))
+    path.write_text(yaml.safe_dump({"defaults": d, "jobs_at_a_time": jobs_at_a_time,
+                                    "variants": {"wide": ["agent.hidden_dim=48"]}, "jobs": jobs}))
     return path
 
 
@@ -53,6 +53,42 @@ def test_bad_plans_are_one_line_errors(tmp_path: Path, jobs: list[dict], message
     assert out.returncode == 2
     assert message in out.stderr and len(out.stderr.strip().splitlines()) == 1, out.stderr
     assert not (tmp_path / "r").exists()
+
+
+@pytest.mark.parametrize("value", [0, "two", True, 1.5])
+def test_a_bad_jobs_at_a_time_is_a_one_line_error(tmp_path: Path, value: object) -> None:
+    plan = write_plan(tmp_path / "plan.yaml", [{"task": "cartpole_swingup", "agent": "rad", "seed": 1}], jobs_at_a_time=value)
+    out = subprocess.run(campaign("status", "--plan", str(plan), "--root", str(tmp_path / "r")),
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 2 and "jobs_at_a_time=" in out.stderr and "allowed: an integer >= 1 or auto" in out.stderr
+    assert len(out.stderr.strip().splitlines()) == 1, out.stderr
+
+
+def test_auto_jobs_at_a_time_is_the_best_measured_on_this_machine_class(tmp_path: Path) -> None:
+    cp = load_benchmark("campaign")
+    cc = load_benchmark("concurrency")
+    cpu = {"model": "Test CPU", "flags": ["avx512_bf16", "avx2"]}
+
+    def measured(agent: str, ratios: dict[str, float], precision: str = "bf16-mixed", flags: list[str] | None = None,
+                 cores: int = 2) -> Path:
+        configs = [{"jobs": int(c.split("x")[0]), "threads": c.split("x")[1], "throughput_vs_alone": r}
+                   for c, r in ratios.items()]
+        return cc.record({"agent": agent, "cores": cores, "precision": precision, "date": "2026-12-22",
+                          "cpu": {"model": "Test CPU", "flags": flags if flags is not None else ["avx2", "avx512_bf16"]},
+                          "configs": configs}, tmp_path)
+
+    assert cp.measured_jobs_at_a_time(cpu, "bf16-mixed", 2, tmp_path) == (1, [])  # nothing measured: one job
+    a = measured("rad", {"1x2": 1.0, "2x1": 1.7, "2x2": 2.5})  # 2x2 is not what threads=auto gives two jobs
+    measured("s2r", {"1x2": 1.0, "2x1": 1.6}, precision="32-true")  # another precision
+    measured("s2r", {"1x2": 1.0, "2x1": 3.0}, flags=["avx2"])  # another CPU class
+    measured("s2r", {"1x4": 1.0, "2x2": 3.0}, cores=4)  # another core count
+    assert cp.measured_jobs_at_a_time(cpu, "bf16-mixed", 2, tmp_path) == (2, [a])
+    b = measured("s2r", {"1x2": 1.0, "2x1": 0.5})  # the agents disagree: the geometric mean decides (0.92 < 1)
+    assert b.name.endswith("_2c.json") and b != a
+    assert cp.measured_jobs_at_a_time(cpu, "bf16-mixed", 2, tmp_path) == (1, sorted([a, b]))
+    assert cp.measured_jobs_at_a_time({"model": "Test CPU", "flags": ["avx2"]}, "32-true", 2, tmp_path)[0] == 1
+    again = measured("s2r", {"1x2": 1.0, "2x1": 0.5})  # the same kind on the same day: a new file, none replaced
+    assert again.name.endswith("_2c_2.json") and b.is_file()
 
 
 def _wait_for(path: Path, proc: subprocess.Popen, timeout: float = 240) -> None:
