@@ -529,7 +529,7 @@ class Campaign:
             print(f"[campaign] {job.name}: {lost} pause(s) after its last checkpoint dropped (that time was lost "
                   "with the segment's tail)", flush=True)
         with (run_dir.parent / f"{run_dir.name}.commits").open("a") as f:  # one line per segment
-            f.write(self.head + "\n")
+            f.write(f"{self.head} {self.slots}\n")  # its code, and how many jobs shared the cores
         at = f"from its checkpoint at env step {checkpoint_step(run_dir)}" if how == "resume" else "from env step 0"
         print(f"[{how}] {job.name} ({precision}) {at} -> {run_dir}", flush=True)
         job.proc = start(cmd, run_dir, cwd=REPO, env=env, append=True, start_new_session=True,
@@ -550,12 +550,13 @@ class Campaign:
             print(f"[failed] {job.name}: trained, not recorded: its evaluation in {', '.join(failed)} failed; the next "
                   f"campaign start evaluates it again (see {log_path(job.run_dir)})", flush=True)
         elif done and generalisation is not None:
-            commits = (job.run_dir.parent / f"{job.run_dir.name}.commits").read_text().split()
+            commits, shared = segments(job.run_dir)
             dest = ledger.record(job.run_dir, self.results, job.key, command=job.info["command"][1:],
                                  overrides=job.overrides, repo=REPO, precision=job.info["precision"],
                                  paused_s=paused_seconds(job.run_dir), generalisation=generalisation,
                                  extra={"git_commit": commits[-1], "git_commits": list(dict.fromkeys(commits)),
-                                        "jobs_at_a_time": self.slots})  # the cores were shared this many ways
+                                        # the cores were shared this many ways: in the last segment, in each
+                                        "jobs_at_a_time": self.slots, "jobs_at_a_time_per_segment": shared})
             job.state = "finished"
             final = ledger.entries(dest)[0].meta["final_return"]
             print(f"[done] {job.name}: {final:.1f} at {job.reached} env steps ({minutes:.1f} min) -> {dest}", flush=True)
@@ -755,6 +756,15 @@ def _runs(pid: int, marker: str) -> bool:
     except (OSError, IndexError):  # gone, or no /proc
         return False
     return pid > 0 and marker.encode() in cmdline and state != "Z"
+
+
+def segments(run_dir: Path) -> tuple[list[str], list[int | None]]:
+    """(the commit of each training segment of `run_dir`, the jobs that ran at a time in each: None
+    where the line predates that record), from `<run_dir>.commits` (one `<commit> [<jobs>]` line
+    per start or resume)."""
+    path = run_dir.parent / f"{run_dir.name}.commits"
+    lines = [ln.split() for ln in path.read_text().splitlines() if ln.strip()] if path.is_file() else []
+    return [ln[0] for ln in lines], [int(ln[1]) if len(ln) > 1 and ln[1].isdigit() else None for ln in lines]
 
 
 def pauses_path(run_dir: Path) -> Path:

@@ -161,7 +161,8 @@ def test_kill_9_resumes_and_the_ledger_gets_every_job(tmp_path: Path) -> None:
     assert (root / "code" / head / "s2r_lightning" / "callbacks" / "__init__.py").is_file()
     first_entry = next(e for e in entries if e.key.seed == 1)
     assert first_entry.meta["git_commits"] == [head] and first_entry.meta["git_commit"] == head
-    assert (first.parent / "seed_1.commits").read_text().split() == [head, head]
+    assert (first.parent / "seed_1.commits").read_text().splitlines() == [f"{head} 1", f"{head} 1"]
+    assert first_entry.meta["jobs_at_a_time_per_segment"] == [1, 1]
 
     # a third start finds everything in the ledger and trains nothing
     again = subprocess.run(campaign(*args), cwd=REPO, capture_output=True, text=True, timeout=120)
@@ -324,6 +325,14 @@ def test_pause_refuses_a_dead_campaign_and_never_signals_a_reused_pid(tmp_path: 
     finally:
         stranger.kill()
         stranger.wait()
+
+
+def test_each_segment_records_how_many_jobs_shared_the_cores(tmp_path: Path) -> None:
+    cp = load_benchmark("campaign")
+    run_dir = tmp_path / "seed_1"
+    assert cp.segments(run_dir) == ([], [])
+    (tmp_path / "seed_1.commits").write_text("aaa\nbbb 1\n\nbbb 2\n")  # a line from before the count was kept
+    assert cp.segments(run_dir) == (["aaa", "bbb", "bbb"], [None, 1, 2])
 
 
 def finished_run(run_dir: Path) -> None:

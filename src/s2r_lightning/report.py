@@ -420,11 +420,12 @@ def summary_lines(summary: dict[str, Any], column: int) -> list[str]:
 
 
 def runs_lines(runs: list[RunRecord]) -> list[str]:
-    """Per ledger run: where its numbers come from, machine, date, wall time, env steps/s over it
-    and while learning (evaluations, pauses and interference left out, where recorded)."""
-    lines = ["| task / agent / setting | seed | precision | source | env steps | date | machine | wall min | env steps/s "
-             "| learning env steps/s |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+    """Per ledger run: where its numbers come from, machine, date, the jobs that shared the machine,
+    wall time, env steps/s over it and while learning (evaluations, pauses and interference left
+    out, where recorded)."""
+    lines = ["| task / agent / setting | seed | precision | source | env steps | date | machine | jobs on the cores "
+             "| wall min | env steps/s | learning env steps/s |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     unpaused = False
     for r in runs:
         m = r.meta
@@ -441,11 +442,22 @@ def runs_lines(runs: list[RunRecord]) -> list[str]:
         if m.get("wall_s") and m.get("source") == "run" and "paused_s" not in m:
             wall, rate, unpaused = wall + " *", rate + " *", True
         lines.append(f"| {r.task} / {r.agent} / {r.setting} | {r.seed} | {r.precision} | {r.source} | {m.get('env_steps', '?')} | "
-                     f"{r.date} | {where} | {wall} | {rate} | {learning} |")
+                     f"{r.date} | {where} | {jobs_cell(m)} | {wall} | {rate} | {learning} |")
     if unpaused:
         lines += ["", "\\* recorded before the campaign counted its pauses: the wall time includes time the run "
                   "was paused (SIGSTOP), so it overstates the cost."]
     return lines
+
+
+def jobs_cell(meta: dict[str, Any]) -> str:
+    """How many campaign jobs shared the machine while a run trained: `1`, `2`, or `1-2` when its
+    segments differed (`jobs_at_a_time_per_segment`, unknown segments left out); `-` unrecorded."""
+    known = sorted({int(n) for n in meta.get("jobs_at_a_time_per_segment") or [] if n is not None})
+    if not known and meta.get("jobs_at_a_time"):
+        known = [int(meta["jobs_at_a_time"])]
+    if not known:
+        return "-"
+    return str(known[0]) if len(known) == 1 else f"{known[0]}-{known[-1]}"
 
 
 #: S2R's joint predictor on the next latent: its NLL, the NLL of predicting the targets' batch mean
