@@ -33,10 +33,11 @@ variant) and `generalise`.
 Jobs at a time: `--jobs` (default: the plan's `jobs_at_a_time`). Each job runs with
 `trainer.threads=auto` and S2R_JOBS_SHARING_CPUS=<jobs>, i.e. cores // jobs torch threads.
 `benchmarks/concurrency.py --record` measures which setting gives the most env steps per second
-and keeps the measurement in `benchmarks/concurrency/`; `jobs_at_a_time: auto` takes the number
-of jobs with the highest throughput in the measurements of this machine class (CPU model, its
-bf16 flags, the cores in the affinity, the precision the plan's `auto` resolves to; the geometric
-mean over the agents measured), and 1 where there is none (or on a GPU).
+and keeps the measurement in `benchmarks/concurrency/`; `jobs_at_a_time: auto` takes, from the
+measurements of this machine class (CPU model, its bf16 flags, the cores in the affinity, the
+precision the plan's `auto` resolves to; the geometric mean over the agents measured), the fewest
+jobs whose steady throughput is within 10 % of the best (each of J jobs takes about J times as
+long), and 1 where there is none (or on a GPU).
 
 Code: the jobs run the committed code of HEAD at the campaign's start, not the working tree: a
 snapshot of `src/s2r_lightning`, `callbacks` and `conf` at that commit (under the root, put first
@@ -182,13 +183,18 @@ def load_plan(path: Path) -> tuple[list[Job], int | str]:
     return jobs, slots
 
 
+#: more jobs at a time are chosen only where they train this many times the env steps per second
+MIN_GAIN = 1.1
+
+
 def measured_jobs_at_a_time(cpu: dict[str, Any], precision: str, cores: int,
                             folder: Path = CONCURRENCY) -> tuple[int, list[Path]]:
     """(jobs at a time, the measurements it comes from): among `benchmarks/concurrency.py`'s
-    recorded JSONs of this CPU class (model and bf16 flags), core count and precision, the number
-    of jobs whose configuration `trainer.threads=auto` gives (cores // jobs threads each) had the
-    highest throughput relative to one job alone, as a geometric mean over the measurements that
-    have every such number; (1, []) without a measurement."""
+    recorded JSONs of this CPU class (model and bf16 flags), core count and precision, each job
+    count's throughput relative to one job alone (its steady throughput where measured) in the
+    configuration `trainer.threads=auto` gives it (cores // jobs threads each), as a geometric mean
+    over the measurements that have every such count; the fewest jobs within MIN_GAIN of the
+    best. (1, []) without a measurement."""
     import math
 
     found: list[tuple[Path, dict[int, float]]] = []
@@ -198,7 +204,8 @@ def measured_jobs_at_a_time(cpu: dict[str, Any], precision: str, cores: int,
         if (mcpu.get("model"), sorted(mcpu.get("flags", [])), m.get("cores"), m.get("precision")) != \
                 (cpu.get("model"), sorted(cpu.get("flags", [])), cores, precision):
             continue
-        ratios = {int(c["jobs"]): float(c["throughput_vs_alone"]) for c in m.get("configs", [])
+        ratios = {int(c["jobs"]): float(c.get("steady_throughput_vs_alone") or c["throughput_vs_alone"])
+                  for c in m.get("configs", [])
                   if str(c.get("threads")) == str(max(1, cores // int(c["jobs"])))}
         if ratios:
             found.append((path, ratios))
@@ -206,7 +213,11 @@ def measured_jobs_at_a_time(cpu: dict[str, Any], precision: str, cores: int,
         return 1, []
     shared = set.intersection(*(set(r) for _, r in found))
     score = {j: math.prod(r[j] for _, r in found) ** (1 / len(found)) for j in shared}
-    return (max(score, key=lambda j: (score[j], -j)) if score else 1), [p for p, _ in found]
+    if not score:
+        return 1, [p for p, _ in found]
+    # J jobs at a time make each job take about J times as long: more only for a real gain
+    best = max(score.values())
+    return min(j for j in score if score[j] * MIN_GAIN >= best), [p for p, _ in found]
 
 
 def resolve_jobs_at_a_time(slots: int | str) -> int:

@@ -7,7 +7,7 @@ defaults:
   eval_every: 10000        # env steps between evaluations (and at 0 and the end)
   eval_episodes: 10
   checkpoint_every: 10000  # a kill loses at most this many env steps
-jobs_at_a_time: auto       # the best measured for this machine class in benchmarks/concurrency/ (1 if none):
+jobs_at_a_time: auto       # from the measurements of this machine class in benchmarks/concurrency/ (1 if none):
                            # `python benchmarks/concurrency.py --record` measures a machine
 variants:                  # named override sets; a variant's runs are their own ledger group
   shared_crop: [agent.share_next_crop=true]   # s'_j cropped at s_j's offset

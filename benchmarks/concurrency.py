@@ -12,9 +12,15 @@ first update to the end: no start-up, no imports). Figures per configuration:
 
 - per_job_s: each run's training wall time; slowdown = mean per-job time / the time of the run
   alone (configuration 1x<cores>);
-- throughput: env steps of all runs / the longest run's wall time, and its ratio to the run alone.
+- throughput: env steps of all runs / the longest run's wall time, and its ratio to the run alone;
+- steady_throughput: the sum over the runs of each one's median logged rate
+  (`perf/env_steps_per_s`) over the second half of its learning, and its ratio to the run alone.
+  The first updates of a run do not run at a long run's pace (in bf16 on a 2-core EPYC the
+  whole-run ratio of two single-threaded jobs to one was 1.58x over 300 updates, while two
+  campaign runs beside each other trained about as fast in total as one alone), so this is the
+  figure the choice rests on.
 
-`best_jobs_at_a_time` is the J of the highest throughput: the value for the campaign plan's
+`best_jobs_at_a_time` is the J of the highest steady throughput: the value for the campaign plan's
 `jobs_at_a_time` on this machine. Nothing else heavy may run beside it (pause a campaign with
 `python benchmarks/campaign.py pause`). `--quick`: 800 env steps, 50 random policy steps (the
 pipeline check, ~3 minutes on 2 cores). `--record` also writes the JSON into
@@ -37,7 +43,7 @@ from pathlib import Path
 from typing import Any
 
 from s2r_lightning.cli_runs import train_command
-from s2r_lightning.ledger import training_wall
+from s2r_lightning.ledger import csv_rows, training_wall
 from s2r_lightning.machine import cpu_info
 from s2r_lightning.threads import affinity_cores
 
@@ -76,8 +82,24 @@ def measure(jobs: int, threads: str, a: argparse.Namespace, work: Path) -> dict[
     wall = time.perf_counter() - t0
     per = [training_wall(d) for d in dirs]
     per = [(wall or 0.0, steps) for wall, steps in per]
+    steady = [steady_rate(d / "metrics.csv") for d in dirs]
     return {"jobs": jobs, "threads": threads, "per_job_s": [s for s, _ in per], "env_steps": [n for _, n in per],
-            "process_wall_s": wall, "throughput": sum(n for _, n in per) / max(s for s, _ in per)}
+            "process_wall_s": wall, "throughput": sum(n for _, n in per) / max(s for s, _ in per),
+            "steady_env_steps_per_s": steady,
+            "steady_throughput": sum(steady) if all(r is not None for r in steady) else None}
+
+
+def steady_rate(metrics: Path) -> float | None:
+    """The median logged env steps per second over the second half of a run's learning (rows
+    with updates); None with fewer than two such rows."""
+    import statistics
+
+    rows = [(float(r["env_step"]), float(r["perf/env_steps_per_s"])) for r in csv_rows(metrics)
+            if r.get("perf/env_steps_per_s") and r.get("env_step") and float(r.get("updates") or 0) > 0]
+    if len(rows) < 2:
+        return None
+    mid = (rows[0][0] + rows[-1][0]) / 2
+    return statistics.median(v for step, v in rows if step >= mid)
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -113,15 +135,21 @@ def main(argv: list[str] | None = None) -> None:
             print(f"[{jobs}x{threads}] per job {', '.join(f'{s:.0f}' for s in r['per_job_s'])} s; "
                   f"{r['throughput']:.1f} env steps/s", flush=True)
     alone = results[0]["per_job_s"][0]
+    steady_alone = results[0]["steady_throughput"]
     for r in results:
         r["slowdown"] = sum(r["per_job_s"]) / len(r["per_job_s"]) / alone
         r["throughput_vs_alone"] = r["throughput"] / results[0]["throughput"]
-    best = max(results, key=lambda r: r["throughput"])
-    print("| config | per-job training s | slowdown vs alone | env steps/s (all jobs) | vs alone |")
-    print("|---|---|---|---|---|")
+        r["steady_throughput_vs_alone"] = (r["steady_throughput"] / steady_alone
+                                           if r["steady_throughput"] and steady_alone else None)
+    best = max(results, key=lambda r: r["steady_throughput_vs_alone"] or r["throughput_vs_alone"])
+    print("| config | per-job training s | slowdown vs alone | env steps/s (all jobs) | vs alone "
+          "| steady env steps/s (all jobs) | vs alone |")
+    print("|---|---|---|---|---|---|---|")
     for r in results:
+        steady = f"{r['steady_throughput']:.1f}" if r["steady_throughput"] else "-"
+        steady_vs = f"{r['steady_throughput_vs_alone']:.2f}x" if r["steady_throughput_vs_alone"] else "-"
         print(f"| {r['jobs']} x {r['threads']} threads | {', '.join(f'{s:.0f}' for s in r['per_job_s'])} | "
-              f"{r['slowdown']:.2f}x | {r['throughput']:.1f} | {r['throughput_vs_alone']:.2f}x |")
+              f"{r['slowdown']:.2f}x | {r['throughput']:.1f} | {r['throughput_vs_alone']:.2f}x | {steady} | {steady_vs} |")
     out = {"agent": a.agent, "task": a.task, "steps": a.steps, "init_steps": a.init_steps, "cores": cores,
            "precision": a.precision, "cpu": cpu_info(), "quick": a.quick, "configs": results,
            "best_jobs_at_a_time": best["jobs"], "best_config": f"{best['jobs']}x{best['threads']}",

@@ -89,6 +89,28 @@ def test_auto_jobs_at_a_time_is_the_best_measured_on_this_machine_class(tmp_path
     assert cp.measured_jobs_at_a_time({"model": "Test CPU", "flags": ["avx2"]}, "32-true", 2, tmp_path)[0] == 1
     again = measured("s2r", {"1x2": 1.0, "2x1": 0.5})  # the same kind on the same day: a new file, none replaced
     assert again.name.endswith("_2c_2.json") and b.is_file()
+    for path in (b, again):
+        path.unlink()
+    measured("s2r", {"1x2": 1.0, "2x1": 0.7})  # with rad's 1.7: 1.09, short of the 10 % a second job must buy
+    assert cp.measured_jobs_at_a_time(cpu, "bf16-mixed", 2, tmp_path)[0] == 1
+    steady = measured("curl", {"1x2": 1.0, "2x1": 2.0})
+    data = json.loads(steady.read_text())  # a steady-state figure overrides the whole-run one
+    data["configs"][1]["steady_throughput_vs_alone"] = 1.02
+    steady.write_text(json.dumps(data))
+    assert cp.measured_jobs_at_a_time(cpu, "bf16-mixed", 2, tmp_path)[0] == 1
+
+
+def test_concurrency_steady_rate_is_the_second_half_of_learning(tmp_path: Path) -> None:
+    cc = load_benchmark("concurrency")
+    metrics = tmp_path / "metrics.csv"
+    assert cc.steady_rate(metrics) is None  # no file
+    rows = [(800, 0, 90.0), (1600, 100, 5.0), (2400, 200, 6.0), (3200, 300, 9.0), (4000, 400, 10.0), (4800, 500, 11.0)]
+    metrics.write_text("env_step,updates,perf/env_steps_per_s,train/episode_return\n"
+                       + "".join(f"{s},{u},{r},\n" for s, u, r in rows) + "4800,500,,3.0\n")
+    # the random-action rows (no updates) and the first half of learning are left out
+    assert cc.steady_rate(metrics) == 10.0
+    metrics.write_text("env_step,updates,perf/env_steps_per_s\n800,0,90.0\n1600,100,5.0\n")
+    assert cc.steady_rate(metrics) is None  # one learning row: no window
 
 
 def _wait_for(path: Path, proc: subprocess.Popen, timeout: float = 240) -> None:
