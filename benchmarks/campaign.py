@@ -344,28 +344,29 @@ def ledger_rate(job: Job, precision: str, results: Path, cpu: dict[str, Any]) ->
     return None
 
 
-def expected_seconds(job: Job, root: Path, results: Path, cpu: dict[str, Any]) -> float | None:
-    """Seconds `job` still needs on this machine (CPU `cpu`): the env steps after its newest
-    checkpoint at its own recent training rate (`pace`) when it has trained here, else at the
+def expected_seconds(job: Job, root: Path, results: Path, cpu: dict[str, Any], jobs: int = 1) -> float | None:
+    """Seconds `job` still needs on this machine (CPU `cpu`) with `jobs` jobs at a time: the env
+    steps after its newest checkpoint at its own recent training rate (`pace`, from its segments
+    that ran `jobs` at a time where recorded) when it has trained here, else at the
     ledger's rate for it on this CPU class (`ledger_rate`), times FIT_MARGIN; None when neither
     is known."""
     run_dir, precision = choose_run_dir(root, job)
     left = max(0, job.steps - checkpoint_step(run_dir)) if run_dir.is_dir() else job.steps
-    rate = pace(run_dir, job.steps).get("env_steps_per_s") if run_dir.is_dir() else None
+    rate = pace(run_dir, job.steps, jobs).get("env_steps_per_s") if run_dir.is_dir() else None
     if rate is None:
         rate = ledger_rate(job, precision, results, cpu)
     return None if not rate else left / rate * FIT_MARGIN
 
 
 def fitting_first(jobs: list[Job], root: Path, results: Path, seconds_left: float | None,
-                  cpu: dict[str, Any]) -> tuple[list[Job], list[tuple[Job, float]]]:
+                  cpu: dict[str, Any], slots: int = 1) -> tuple[list[Job], list[tuple[Job, float]]]:
     """(`jobs` with those expected to finish within `seconds_left` first, plan order kept within
     each part; the (job, expected seconds) put back). No deadline: `jobs` unchanged."""
     if seconds_left is None:
         return jobs, []
     fits, later = [], []
     for j in jobs:
-        need = expected_seconds(j, root, results, cpu)
+        need = expected_seconds(j, root, results, cpu, slots)
         (fits if need is None or need <= seconds_left else later).append((j, need))
     return [j for j, _ in fits] + [j for j, _ in later], [(j, n) for j, n in later if n is not None]
 
@@ -521,7 +522,7 @@ class Campaign:
         from s2r_lightning.machine import cpu_info
 
         left = None if self.deadline is None else self.deadline - time.monotonic()
-        order, later = fitting_first(pending, self.root, self.results, left, cpu_info())
+        order, later = fitting_first(pending, self.root, self.results, left, cpu_info(), self.slots)
         if later and order[0] is not pending[0] and left is not None:
             passed = ", ".join(f"{j.name} (~{n / 3600:.1f} h)" for j, n in later if j in pending[:pending.index(order[0])])
             print(f"[campaign] {left / 3600:.1f} h left before --stop-after: {order[0].name} first; passed over, "
@@ -540,7 +541,8 @@ class Campaign:
             print(f"[campaign] {job.name}: {lost} pause(s) after its last checkpoint dropped (that time was lost "
                   "with the segment's tail)", flush=True)
         with (run_dir.parent / f"{run_dir.name}.commits").open("a") as f:  # one line per segment
-            f.write(f"{self.head} {self.slots}\n")  # its code, and how many jobs shared the cores
+            # its code, how many jobs shared the cores, and where it started
+            f.write(f"{self.head} {self.slots} {checkpoint_step(run_dir)}\n")
         at = f"from its checkpoint at env step {checkpoint_step(run_dir)}" if how == "resume" else "from env step 0"
         print(f"[{how}] {job.name} ({precision}) {at} -> {run_dir}", flush=True)
         job.proc = start(cmd, run_dir, cwd=REPO, env=env, append=True, start_new_session=True,
@@ -703,16 +705,18 @@ def live_run_dirs(root: Path) -> set[str]:
 PACE_WINDOW = 10_000
 
 
-def pace(run_dir: Path, budget: int) -> dict[str, Any]:
+def pace(run_dir: Path, budget: int, jobs: int | None = None) -> dict[str, Any]:
     """The run's last evaluation; its undisturbed training rate (`ledger.learning_rate` over its
-    last PACE_WINDOW env steps of learning); the hours to `budget` env steps at that rate
-    (evaluations not included)."""
+    last PACE_WINDOW env steps of learning; with `jobs`, of the segments that ran that many jobs at
+    a time where they are recorded); the hours to `budget` env steps at that rate (evaluations not
+    included)."""
     out: dict[str, Any] = {}
     evals = ledger.eval_rows(run_dir / "eval.csv")
     if evals:
         out["last_eval"] = {"env_step": int(float(evals[-1]["env_step"])),
                             "return": round(float(evals[-1]["return_mean"]), 1)}
-    rate = ledger.learning_rate(run_dir / "metrics.csv", PACE_WINDOW)
+    spans = spans_with(run_dir, jobs) if jobs is not None else None
+    rate = ledger.learning_rate(run_dir / "metrics.csv", PACE_WINDOW, spans=spans)
     if rate is not None:
         out["env_steps_per_s"] = round(rate, 2)
         out["hours_left"] = round(max(0, budget - progress(run_dir)) / rate / 3600, 2)
@@ -771,11 +775,38 @@ def _runs(pid: int, marker: str) -> bool:
 
 def segments(run_dir: Path) -> tuple[list[str], list[int | None]]:
     """(the commit of each training segment of `run_dir`, the jobs that ran at a time in each: None
-    where the line predates that record), from `<run_dir>.commits` (one `<commit> [<jobs>]` line
-    per start or resume)."""
+    where the line predates that record), from `<run_dir>.commits` (one `<commit> [<jobs>
+    [<env step it started from>]]` line per start or resume)."""
+    lines = _segment_lines(run_dir)
+    return [ln[0] for ln in lines], [_int_at(ln, 1) for ln in lines]
+
+
+def _segment_lines(run_dir: Path) -> list[list[str]]:
     path = run_dir.parent / f"{run_dir.name}.commits"
-    lines = [ln.split() for ln in path.read_text().splitlines() if ln.strip()] if path.is_file() else []
-    return [ln[0] for ln in lines], [int(ln[1]) if len(ln) > 1 and ln[1].isdigit() else None for ln in lines]
+    return [ln.split() for ln in path.read_text().splitlines() if ln.strip()] if path.is_file() else []
+
+
+def _int_at(tokens: list[str], i: int) -> int | None:
+    return int(tokens[i]) if len(tokens) > i and tokens[i].isdigit() else None
+
+
+def spans_with(run_dir: Path, jobs: int) -> list[tuple[float, float]] | None:
+    """The env-step spans of `run_dir`'s segments that ran `jobs` jobs at a time ((start, next
+    segment's start]), so a rate comes from rows trained as the campaign now runs ([] when none
+    did: the ledger's rate is the better guess); None when no segment records both its job count
+    and its start (every row counts then)."""
+    lines = _segment_lines(run_dir)
+    starts = [_int_at(ln, 2) for ln in lines]
+    if not any(s is not None and _int_at(ln, 1) is not None for ln, s in zip(lines, starts, strict=True)):
+        return None
+    spans = []
+    for i, ln in enumerate(lines):
+        start = starts[i]
+        if start is None or _int_at(ln, 1) != jobs:
+            continue
+        nxt = next((s for s in starts[i + 1:] if s is not None), None)
+        spans.append((float(start), float(nxt) if nxt is not None else float("inf")))
+    return spans
 
 
 def pauses_path(run_dir: Path) -> Path:

@@ -183,7 +183,8 @@ def test_kill_9_resumes_and_the_ledger_gets_every_job(tmp_path: Path) -> None:
     assert (root / "code" / head / "s2r_lightning" / "callbacks" / "__init__.py").is_file()
     first_entry = next(e for e in entries if e.key.seed == 1)
     assert first_entry.meta["git_commits"] == [head] and first_entry.meta["git_commit"] == head
-    assert (first.parent / "seed_1.commits").read_text().splitlines() == [f"{head} 1", f"{head} 1"]
+    lines = (first.parent / "seed_1.commits").read_text().splitlines()
+    assert lines[0] == f"{head} 1 0" and lines[1].startswith(f"{head} 1 ") and int(lines[1].split()[2]) == newest
     assert first_entry.meta["jobs_at_a_time_per_segment"] == [1, 1]
 
     # a third start finds everything in the ledger and trains nothing
@@ -355,6 +356,28 @@ def test_each_segment_records_how_many_jobs_shared_the_cores(tmp_path: Path) -> 
     assert cp.segments(run_dir) == ([], [])
     (tmp_path / "seed_1.commits").write_text("aaa\nbbb 1\n\nbbb 2\n")  # a line from before the count was kept
     assert cp.segments(run_dir) == (["aaa", "bbb", "bbb"], [None, 1, 2])
+
+
+def test_a_job_s_pace_comes_from_its_segments_run_as_the_campaign_now_runs(tmp_path: Path) -> None:
+    cp = load_benchmark("campaign")
+    run_dir = tmp_path / "seed_1"
+    run_dir.mkdir()
+    rows = [(8800, 100, 20.0), (9600, 200, 19.0), (10400, 300, 21.0),  # alone, from env step 0
+            (11200, 400, 10.0), (12000, 500, 9.0), (12800, 600, 11.0),  # beside a second job, from 10400
+            (13600, 700, 18.0), (14400, 800, 20.0)]  # alone again, from 12800
+    (run_dir / "metrics.csv").write_text("env_step,updates,perf/env_steps_per_s\n"
+                                         + "".join(f"{s},{u},{r}\n" for s, u, r in rows))
+    commits = tmp_path / "seed_1.commits"
+    commits.write_text("aaa\nbbb\n")  # older lines: nothing known, every row counts
+    assert cp.spans_with(run_dir, 1) is None
+    commits.write_text("aaa 1 0\nbbb 2 10400\nbbb 1 12800\n")
+    assert cp.spans_with(run_dir, 1) == [(0.0, 10400.0), (12800.0, float("inf"))]
+    assert cp.spans_with(run_dir, 2) == [(10400.0, 12800.0)]
+    assert cp.spans_with(run_dir, 3) == []
+    assert cp.pace(run_dir, 20000, 2)["env_steps_per_s"] == pytest.approx(10.5)  # upper quartile of 9, 10, 11
+    assert cp.pace(run_dir, 20000, 1)["env_steps_per_s"] > 19.5
+    assert "env_steps_per_s" not in cp.pace(run_dir, 20000, 3)  # never ran so: the ledger's rate decides
+    assert cp.pace(run_dir, 20000)["env_steps_per_s"] > 10.5  # every row
 
 
 def finished_run(run_dir: Path) -> None:

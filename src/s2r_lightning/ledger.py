@@ -152,16 +152,20 @@ def max_env_step(metrics: Path) -> float:
     return steps
 
 
-def learning_rate(metrics: Path, window: int | None = None) -> float | None:
+def learning_rate(metrics: Path, window: int | None = None,
+                  spans: list[tuple[float, float]] | None = None) -> float | None:
     """A run's undisturbed training rate: the upper quartile of its log rows' env steps per
     second while learning (updates > 0; the random-action warm-up runs several times faster),
-    over its last `window` env steps of learning (all of them for None). Rows that span a pause,
-    an evaluation or a second job on the cores are slower, and the quartile leaves them out as
-    long as they are under three quarters of the rows. None without such rows."""
+    over its last `window` env steps of learning (all of them for None), of the rows in `spans`
+    ((lo, hi] env-step intervals; all rows for None). Rows that span a pause, an evaluation or a
+    second job on the cores are slower, and the quartile leaves them out as long as they are
+    under three quarters of the rows. None without such rows."""
     import statistics
 
     rows = [(float(r["env_step"]), float(r["perf/env_steps_per_s"])) for r in csv_rows(metrics)
             if r.get("perf/env_steps_per_s") and r.get("env_step") and float(r.get("updates") or 0) > 0]
+    if spans is not None:
+        rows = [(step, v) for step, v in rows if any(lo < step <= hi for lo, hi in spans)]
     if not rows:
         return None
     recent = [v for step, v in rows if window is None or step >= rows[-1][0] - window]
