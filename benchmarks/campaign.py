@@ -725,7 +725,8 @@ def pace(run_dir: Path, budget: int, jobs: int | None = None) -> dict[str, Any]:
 
 def status(jobs: list[Job], root: Path, results: Path) -> list[dict[str, Any]]:
     """Every job's state: done (in the ledger), running (a live campaign's job), partial (started,
-    not running) or pending; for a started job the env step it reached and its `pace`."""
+    not running) or pending; for a started job the env step it reached and its `pace` (from its
+    segments run with as many jobs at a time as its latest)."""
     out = []
     live = live_run_dirs(root)
     for j in jobs:
@@ -743,8 +744,9 @@ def status(jobs: list[Job], root: Path, results: Path) -> list[dict[str, Any]]:
                 state = "partial"
             row = {"job": j.name, "state": state,
                    "reached": progress(best) if best else 0, "precision": best.parent.name if best else None}
-            if best is not None:
-                row.update(pace(best, j.steps))
+            if best is not None:  # at the pace of its latest segment's job count, where recorded
+                counts = segments(best)[1]
+                row.update(pace(best, j.steps, counts[-1] if counts else None))
         out.append(row)
     return out
 
