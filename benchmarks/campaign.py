@@ -199,14 +199,18 @@ def measured_jobs_at_a_time(cpu: dict[str, Any], precision: str, cores: int,
 
     found: list[tuple[Path, dict[int, float]]] = []
     for path in sorted(folder.glob("*.json")) if folder.is_dir() else []:
-        m = json.loads(path.read_text())
-        mcpu = m.get("cpu", {})
-        if (mcpu.get("model"), sorted(mcpu.get("flags", [])), m.get("cores"), m.get("precision")) != \
-                (cpu.get("model"), sorted(cpu.get("flags", [])), cores, precision):
+        try:
+            m = json.loads(path.read_text())
+            mcpu = m.get("cpu", {})
+            if (mcpu.get("model"), sorted(mcpu.get("flags", [])), m.get("cores"), m.get("precision")) != \
+                    (cpu.get("model"), sorted(cpu.get("flags", [])), cores, precision):
+                continue
+            ratios = {int(c["jobs"]): float(c.get("steady_throughput_vs_alone") or c["throughput_vs_alone"])
+                      for c in m.get("configs", [])
+                      if str(c.get("threads")) == str(max(1, cores // int(c["jobs"])))}
+        except (ValueError, KeyError, TypeError, AttributeError) as err:  # not concurrency.py's JSON
+            print(f"[campaign] warning: {path.name} left out: not a concurrency measurement ({err!r})", flush=True)
             continue
-        ratios = {int(c["jobs"]): float(c.get("steady_throughput_vs_alone") or c["throughput_vs_alone"])
-                  for c in m.get("configs", [])
-                  if str(c.get("threads")) == str(max(1, cores // int(c["jobs"])))}
         if ratios:
             found.append((path, ratios))
     if not found:

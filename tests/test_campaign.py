@@ -78,6 +78,9 @@ def test_auto_jobs_at_a_time_is_the_best_measured_on_this_machine_class(tmp_path
                           "configs": configs}, tmp_path)
 
     assert cp.measured_jobs_at_a_time(cpu, "bf16-mixed", 2, tmp_path) == (1, [])  # nothing measured: one job
+    (tmp_path / "notes.json").write_text("{not json")  # a stray file is left out with a warning
+    (tmp_path / "other.json").write_text(json.dumps({"cpu": cpu, "cores": 2, "precision": "bf16-mixed", "configs": [{}]}))
+    assert cp.measured_jobs_at_a_time(cpu, "bf16-mixed", 2, tmp_path) == (1, [])
     a = measured("rad", {"1x2": 1.0, "2x1": 1.7, "2x2": 2.5})  # 2x2 is not what threads=auto gives two jobs
     measured("s2r", {"1x2": 1.0, "2x1": 1.6}, precision="32-true")  # another precision
     measured("s2r", {"1x2": 1.0, "2x1": 3.0}, flags=["avx2"])  # another CPU class
