@@ -37,15 +37,15 @@ import torch
 
 
 def measure(encoder: torch.nn.Module, obs: torch.Tensor, next_obs: torch.Tensor, *, kind: str, size: int,
-            pad: int, generator: torch.Generator) -> dict[str, float]:
+            pad: int, generator: torch.Generator, paste: int | None = None) -> dict[str, float]:
     """The figures above for one batch: obs, next_obs uint8 (B, C, H, W)."""
     from s2r_lightning.data.augment import make_views
 
     with torch.no_grad():  # a measurement: no graph
         views, shared = make_views(obs, next_obs, n_views=1, kind=kind, size=size, pad=pad, share_next=True,
-                                   generator=generator)
+                                   paste=paste, generator=generator)
         _, independent = make_views(obs, next_obs, n_views=2, kind=kind, size=size, pad=pad, share_next=False,
-                                    generator=generator)
+                                    paste=paste, generator=generator)
         f_s, f_shared = encoder(views[0]).float(), encoder(shared[0]).float()
         f_a, f_b = encoder(independent[0]).float(), encoder(independent[1]).float()
     target_var = float(f_a.var(0).mean())
@@ -114,7 +114,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     for _ in range(a.repeats):
         batch = buf.sample(a.batch)
         rows.append(measure(module.critic_target.encoder, batch.obs, batch.next_obs, kind=hp.augment,
-                            size=hp.crop_size, pad=hp.shift_pad, generator=gen))
+                            size=hp.crop_size, pad=hp.shift_pad, paste=hp.translate_size, generator=gen))
     figures = {k: sum(r[k] for r in rows) / len(rows) for k in rows[0]}
     counters = module.counters.state_dict()
     result = {"checkpoint": str(a.ckpt), "agent": str(module.run_config["agent"]["name"]),

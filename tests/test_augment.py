@@ -130,6 +130,30 @@ def test_make_views_translate_and_identity() -> None:
     assert same.data_ptr() == obs.data_ptr() and torch.equal(same_next[1], nxt)
 
 
+def test_translate_pastes_the_centre_of_a_larger_render() -> None:
+    # RAD's translate: a 14x14 render, its centre 10x10 pasted into a 14x14 zero canvas; the
+    # frame's border never reaches the encoder, in training or at evaluation.
+    obs, nxt = images(h=14), images(h=14, seed=1)
+    views, nviews = make_views(obs, nxt, n_views=2, kind="translate", size=14, share_next=True, paste=10,
+                               generator=torch.Generator().manual_seed(2))
+    assert views.shape == nviews.shape == (2, 6, 9, 14, 14)
+    offsets = set()
+    for v in range(2):
+        for b in range(6):
+            top, left = (views[v, b] > 0).nonzero().min(0).values[1:].tolist()
+            offsets.add((top, left))
+            assert 0 <= top <= 4 and 0 <= left <= 4
+            assert torch.equal(views[v, b, :, top : top + 10, left : left + 10], obs[b, :, 2:12, 2:12])
+            assert torch.equal(nviews[v, b, :, top : top + 10, left : left + 10], nxt[b, :, 2:12, 2:12])
+            assert views[v, b].sum() == obs[b, :, 2:12, 2:12].sum()  # zeros everywhere else
+    assert len(offsets) > 1
+    centred = eval_transform(obs, kind="translate", size=14, paste=10)
+    assert centred.shape == (6, 9, 14, 14)
+    assert torch.equal(centred[:, :, 2:12, 2:12], obs[:, :, 2:12, 2:12]) and centred.sum() == obs[:, :, 2:12, 2:12].sum()
+    with pytest.raises(ValueError, match="exceeds"):
+        make_views(obs, nxt, n_views=1, kind="translate", size=16, paste=15)
+
+
 def test_unknown_kind_and_eval_transform() -> None:
     x = images(h=10)
     with pytest.raises(ValueError, match="augment.kind"):

@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 import pytest
+import torch
 from helpers import compose_cfg
 from hydra import compose, initialize_config_dir
 
@@ -83,6 +84,21 @@ def test_task_defaults_follow_the_reference() -> None:
     assert compose_cfg([]).agent.name == "s2r" and compose_cfg([]).task.name == "cup_catch"
 
 
+def test_rad_translate_renders_at_the_canvas_and_pastes_its_centre() -> None:
+    # RAD's code for translate renders at --image_size (108) and pastes the centre
+    # --pre_transform_image_size (100) of it: the agent sees 100/108 of the field of view
+    cfg = compose_cfg(["agent=rad_translate"])
+    validate(cfg)
+    hp = build.hyper(cfg)
+    assert (build.render_size(cfg), hp.translate_size, hp.crop_size, hp.share_next_crop) == (108, 100, 108, True)
+    module = build.module(compose_cfg(["agent=rad_translate", "agent.hidden_dim=16"]), obs_shape=(9, 108, 108), action_dim=2)
+    obs = torch.randint(1, 256, (9, 108, 108), dtype=torch.uint8)
+    border = obs.clone()
+    border[:, 4:104, 4:104] = 0  # only the frame's border differs: the policy never sees it
+    assert torch.equal(module.act(obs, deterministic=True), module.act(obs - border, deterministic=True))
+    assert build.hyper(compose_cfg(["agent=rad"])).translate_size is None
+
+
 @pytest.mark.parametrize(
     ("overrides", "key"),
     [
@@ -116,6 +132,8 @@ def test_task_defaults_follow_the_reference() -> None:
         (["agent=drq", "agent.augment=identity"], "agent.critic_views"),
         (["agent=drq", "agent.shift_pad=-1"], "agent.shift_pad"),
         (["agent.feature_tanh=yes"], "agent.feature_tanh"),
+        (["agent=rad_translate", "agent.translate_size=120"], "agent.translate_size"),
+        (["agent=rad_translate", "agent.crop_size=96"], "agent.crop_size"),
         (["agent=state_sac", "agent.aux.name=curl"], "agent.aux.name"),
     ],
 )

@@ -16,6 +16,7 @@ augment: crop                # crop (random crop, the paper's) | translate (RAD)
 crop_size: 84                # encoder input size: crop output, or the translate canvas (e.g. 108); unused by shift / identity
 share_next_crop: false       # false: next_obs gets its own random crop (RAD); true: same offset as obs
 shift_pad: 4                 # shift only: edge-replicated pad (px) before the random crop back to the frame size
+translate_size: null         # translate only: paste the frame's centre NxN into the canvas (RAD: 100 of its 108 render); null: the whole frame
 feature_tanh: false          # tanh on the encoder's LayerNorm output (SAC-AE, DrQ: true; RAD, CURL, DBC: false)
 critic_views: 1              # DrQ's M: the critic loss is averaged over this many augmented views of s
 target_views: 1              # DrQ's K: the TD target is averaged over this many augmented views of s'

@@ -100,10 +100,17 @@ def hyper(cfg: DictConfig) -> SACHyper:
         alpha_lr=a.alpha_lr, alpha_beta=a.alpha_beta, **aux_opt,
         actor_update_freq=a.actor_update_freq, log_std_min=a.log_std_min, log_std_max=a.log_std_max,
         augment=a.augment, crop_size=encoder_size(cfg), share_next_crop=a.share_next_crop,
-        shift_pad=int(a.shift_pad), log_prob_correction=a.log_prob_correction,
+        shift_pad=int(a.shift_pad), translate_size=_translate_size(a),
+        log_prob_correction=a.log_prob_correction,
         feature_tanh=bool(a.feature_tanh),
         critic_views=int(a.critic_views), target_views=int(a.target_views),
     )
+
+
+def _translate_size(a: DictConfig) -> int | None:
+    # .get: a checkpoint's config from before the key existed pastes the whole frame, as it did
+    v = a.get("translate_size")
+    return None if v is None else int(v)
 
 
 def aux_loss(

@@ -403,7 +403,10 @@ def validate(cfg: DictConfig) -> None:
     if aug == "crop":
         check(cfg, a + "crop_size", lambda v: int_at_least(8)(v) and v <= render, f"an integer in [8, {render}] (the render size)")
     elif aug == "translate":
-        check(cfg, a + "crop_size", lambda v: is_int(v) and v >= render, f"an integer >= {render} (the translate canvas)")
+        pasted = check(cfg, a + "translate_size", lambda v: v is None or (int_at_least(8)(v) and v <= render),
+                       f"null (the whole frame) or an integer in [8, {render}] (the render size)") or render
+        check(cfg, a + "crop_size", lambda v: is_int(v) and v >= pasted,
+              f"an integer >= {pasted} (the translate canvas holds the pasted {pasted}x{pasted} frame)")
     if get(cfg, a + "obs") == "pixels":
         seen = int(render if aug in ("identity", "shift") else get(cfg, a + "crop_size"))
         layers = int(get(cfg, a + "num_layers"))

@@ -33,6 +33,7 @@ class SACHyper:
     crop_size: int = 84  # size the encoder sees (crop output, the translate canvas, the shift frame)
     share_next_crop: bool = False
     shift_pad: int = 4  # shift (DrQ): edge-replicated pad before the random crop back
+    translate_size: int | None = None  # translate: the frame's centre pasted (RAD: 100 of 108); None: all of it
     log_prob_correction: str = "exact"  # exact | rad (RAD's capped tanh correction, an ablation)
     feature_tanh: bool = False  # tanh on the encoder's LayerNorm output (SAC-AE, DrQ)
     critic_views: int = 1  # DrQ's M: critic loss averaged over this many augmented views of s

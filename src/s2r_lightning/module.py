@@ -227,7 +227,8 @@ class SACModule(L.LightningModule):
         if single:
             x = x.unsqueeze(0)
         if self.pixels:
-            x = eval_transform(x, kind=self.hp.augment, size=self.hp.crop_size, pad=self.hp.shift_pad)
+            x = eval_transform(x, kind=self.hp.augment, size=self.hp.crop_size, pad=self.hp.shift_pad,
+                               paste=self.hp.translate_size)
         mu, pi, _, _ = self.actor(self.actor_encoder(x), deterministic=deterministic)
         a = mu if deterministic else pi
         return a[0] if single else a
@@ -286,7 +287,7 @@ class SACModule(L.LightningModule):
         hp = self.hp
         return make_views(
             batch.obs, batch.next_obs, n_views=self.n_views, kind=hp.augment,
-            size=hp.crop_size, share_next=hp.share_next_crop, pad=hp.shift_pad,
+            size=hp.crop_size, share_next=hp.share_next_crop, pad=hp.shift_pad, paste=hp.translate_size,
         )
 
     @property

@@ -63,6 +63,7 @@ class AgentSchema:
     crop_size: int = MISSING
     share_next_crop: bool = MISSING
     shift_pad: int = MISSING
+    translate_size: int | None = MISSING
     feature_tanh: bool = MISSING
     critic_views: int = MISSING
     target_views: int = MISSING

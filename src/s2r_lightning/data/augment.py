@@ -142,12 +142,17 @@ def make_views(
     size: int = 84,
     share_next: bool = False,
     pad: int = 4,
+    paste: int | None = None,
     generator: torch.Generator | None = None,
 ) -> tuple[Tensor, Tensor]:
     """n_views augmented views of obs and next_obs (B, C, H, W) -> two (V, B, C, size, size).
 
     kind "shift" (DrQ): edge-replicate pad by `pad`, then a random size x size crop (size = H:
     every sample moves by up to +-pad pixels); `pad` is used by shift only.
+
+    kind "translate" (RAD): paste the frame at a random offset into a zero size x size canvas;
+    with `paste`, only the frame's centre paste x paste (RAD renders at the canvas size, 108, and
+    pastes its centre 100); `paste` is used by translate only.
 
     Every sample and every view gets its own offset. next_obs gets independent offsets too
     (RAD's default for crop) unless share_next=True, which reuses view v's obs offsets for view v
@@ -174,6 +179,8 @@ def make_views(
             raise ValueError(f"shift crop size {size} exceeds the padded image {h + 2 * pad}x{w + 2 * pad}")
         max_top, max_left = h + 2 * pad - size, w + 2 * pad - size
     else:
+        if paste is not None:
+            obs, next_obs = center_crop(obs, paste), center_crop(next_obs, paste)
         src, max_top, max_left = _pad_for_translate(obs, size)
         nsrc = _pad_for_translate(next_obs, size)[0]
     index = torch.arange(b, device=obs.device).repeat(n_views)  # view-major: row v * B + i
@@ -190,9 +197,10 @@ def make_views(
     return views, nviews
 
 
-def eval_transform(obs: Tensor, *, kind: str, size: int, pad: int = 4) -> Tensor:
-    """What acting / evaluation sees: centre crop ("crop"), centred paste ("translate"), the
-    centre of the padded image ("shift": obs itself when size = H, as DrQ evaluates), or obs."""
+def eval_transform(obs: Tensor, *, kind: str, size: int, pad: int = 4, paste: int | None = None) -> Tensor:
+    """What acting / evaluation sees: centre crop ("crop"), centred paste ("translate"; with
+    `paste`, of the frame's centre paste x paste, as in make_views), the centre of the padded
+    image ("shift": obs itself when size = H, as DrQ evaluates), or obs."""
     _check_kind(kind)
     if kind == "crop":
         return center_crop(obs, size)
@@ -200,6 +208,8 @@ def eval_transform(obs: Tensor, *, kind: str, size: int, pad: int = 4) -> Tensor
         h = obs.shape[-2]
         return obs if size == h else center_crop(replicate_pad(obs, pad), size)
     if kind == "translate":
+        if paste is not None:
+            obs = center_crop(obs, paste)
         h, w = obs.shape[-2:]
         if size < h or size < w:
             raise ValueError(f"translate canvas {size} is smaller than image {h}x{w}")
