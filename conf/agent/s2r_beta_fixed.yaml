@@ -1,4 +1,6 @@
-# S2R ablation: a fixed beta_j = 1e-3 for every view instead of the exponential schedule (Fig. 8a).
+# S2R ablation of the schedule itself: a fixed beta_j = 1e-3 for every view instead of the exponential
+# schedule. The paper's Fig. 8(a) compares beta values under its schedule (every experiment there
+# uses the scheduler): agent.aux.beta.start / end / per_view set those.
 defaults:
   - s2r
   - _self_
