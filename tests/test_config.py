@@ -128,6 +128,7 @@ def test_rad_translate_renders_at_the_canvas_and_pastes_its_centre() -> None:
         (["agent=dbc", "agent.aux.transition=ensemble"], "agent.aux.transition"),
         (["agent=dbc", "agent.aux.bisim_coef=-0.5"], "agent.aux.bisim_coef"),
         (["agent=dbc", "replay.n_step=3"], "replay.n_step"),
+        (["agent=s2r", "replay.n_step=3"], "replay.n_step"),
         (["agent=drq", "agent.target_views=0"], "agent.target_views"),
         (["agent=drq", "agent.augment=identity"], "agent.critic_views"),
         (["agent=drq", "agent.shift_pad=-1"], "agent.shift_pad"),

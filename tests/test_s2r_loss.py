@@ -174,6 +174,11 @@ def test_marginal_baseline_is_the_batch_mean_prediction() -> None:
     assert float(explained_variance(y, mean)) == pytest.approx(0.0, abs=1e-6)
     assert float(explained_variance(y, y)) == pytest.approx(1.0)
     assert float(explained_variance(y, mean + 0.5 * (y - mean))) == pytest.approx(0.75, abs=1e-5)
+    # a batch of equal targets (a sparse reward's all-zero batch): 0, not -1e10 in the logged mean
+    for flat in (torch.zeros(64, 1), torch.full((64, 1), 2.5)):
+        assert float(explained_variance(flat, flat + 0.3)) == 0.0
+    tiny = 1e-3 * torch.randn(64, 1, generator=g)  # small but varying targets keep their R²
+    assert float(explained_variance(tiny, tiny)) == pytest.approx(1.0)
 
 
 @pytest.mark.parametrize("learn_std", [False, True])

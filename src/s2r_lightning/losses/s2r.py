@@ -131,9 +131,15 @@ def marginal_nll(y: torch.Tensor, std: torch.Tensor, learned_std: bool) -> torch
 
 
 def explained_variance(y: torch.Tensor, pred: torch.Tensor) -> torch.Tensor:
-    """1 - SSE(pred) / SSE(batch mean): 0 = no better than the mean, 1 = exact. (B, D) -> ()."""
+    """1 - SSE(pred) / SSE(batch mean): 0 = no better than the mean, 1 = exact. (B, D) -> ().
+
+    0 for a batch whose targets do not vary (a sparse reward's all-zero batch): R² is undefined
+    there, and dividing by ~0 would put a -1e10 into the logged mean of the interval."""
     total = (y - y.mean(0, keepdim=True)).square().sum()
-    return 1.0 - (y - pred).square().sum() / total.clamp_min(1e-12)
+    r2 = 1.0 - (y - pred).square().sum() / total.clamp_min(1e-12)
+    # where, not an `if`: no host sync; "does not vary" relative to the targets' own scale
+    flat = total <= 1e-10 * y.square().sum().clamp_min(1e-12)
+    return torch.where(flat, torch.zeros_like(r2), r2)
 
 
 def _beta_values(values: float | Sequence[float], n: int, name: str) -> list[float]:
@@ -233,6 +239,9 @@ class MCEBLoss(AuxLoss):
         n = check(cfg, a + "n_views", lambda v: is_int(v) and 1 <= v <= 4, "an integer in 1..4")
         if get(cfg, "agent.augment") == "identity":
             raise ConfigError("agent.augment='identity' is invalid with agent.aux.name='s2r': every view would be identical; allowed: crop, translate, shift")
+        n_step = get(cfg, "replay.n_step")
+        if n_step != 1:  # Eq. 14 predicts the one-step next latent and reward from (z_j, a)
+            raise ConfigError(f"replay.n_step={n_step} is invalid with agent.aux.name='s2r'; allowed: 1")
         obj = check(cfg, a + "objective", choice("mceb", "ceb", "mib"), "mceb, ceb, mib")
         check(cfg, a + "predict", choice("both", "latent", "reward"), "both, latent, reward")
         check(cfg, a + "targets", choice("encoder", "ema_heads"), "encoder, ema_heads")
