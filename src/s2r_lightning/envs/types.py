@@ -14,7 +14,8 @@ class Step:
     obs:        uint8 (frame_stack * 3, H, W) stacked frames for pixels (newest frame last), or
                 float32 (D,) proprioceptive state for state observations.
     reward:     reward summed over the action repeat (0.0 on the first step of an episode).
-    terminated: a true terminal state (bootstrap with 0). DMControl tasks never terminate.
+    terminated: a true terminal state (bootstrap with 0). Of the DMControl suite only lqr's tasks
+                terminate (inside an action repeat, which the env-step counters still count whole).
     truncated:  the episode hit its time limit: the episode ends but the value bootstraps.
     first:      this is the first step of an episode (returned by reset()).
     """
