@@ -35,7 +35,8 @@ Jobs at a time: `--jobs` (default: the plan's `jobs_at_a_time`). Each job runs w
 `benchmarks/concurrency.py --record` measures which setting gives the most env steps per second
 and keeps the measurement in `benchmarks/concurrency/`; `jobs_at_a_time: auto` takes, from the
 measurements of this machine class (CPU model, its bf16 flags, the cores in the affinity, the
-precision the plan's `auto` resolves to; the geometric mean over the agents measured), the fewest
+precision the plan's `auto` resolves to; per agent the geometric mean of its measurements, then
+the lowest over the agents: a second job only where every agent measured gains), the fewest
 jobs whose steady throughput is within 10 % of the best (each of J jobs takes about J times as
 long), and 1 where there is none (or on a GPU).
 
@@ -192,12 +193,13 @@ def measured_jobs_at_a_time(cpu: dict[str, Any], precision: str, cores: int,
     """(jobs at a time, the measurements it comes from): among `benchmarks/concurrency.py`'s
     recorded JSONs of this CPU class (model and bf16 flags), core count and precision, each job
     count's throughput relative to one job alone (its steady throughput where measured) in the
-    configuration `trainer.threads=auto` gives it (cores // jobs threads each), as a geometric mean
-    over the measurements that have every such count; the fewest jobs within MIN_GAIN of the
-    best. (1, []) without a measurement."""
+    configuration `trainer.threads=auto` gives it (cores // jobs threads each): per agent the
+    geometric mean over its measurements, then the lowest over the agents (the plan mixes them:
+    more jobs only where every agent measured gains), over the job counts all of them have; the
+    fewest jobs within MIN_GAIN of the best. (1, []) without a measurement."""
     import math
 
-    found: list[tuple[Path, dict[int, float]]] = []
+    found: list[tuple[Path, str, dict[int, float]]] = []
     for path in sorted(folder.glob("*.json")) if folder.is_dir() else []:
         try:
             m = json.loads(path.read_text())
@@ -212,16 +214,19 @@ def measured_jobs_at_a_time(cpu: dict[str, Any], precision: str, cores: int,
             print(f"[campaign] warning: {path.name} left out: not a concurrency measurement ({err!r})", flush=True)
             continue
         if ratios:
-            found.append((path, ratios))
+            found.append((path, str(m.get("agent", "?")), ratios))
     if not found:
         return 1, []
-    shared = set.intersection(*(set(r) for _, r in found))
-    score = {j: math.prod(r[j] for _, r in found) ** (1 / len(found)) for j in shared}
+    sources = [p for p, _, _ in found]
+    shared = set.intersection(*(set(r) for _, _, r in found))
+    agents = sorted({a for _, a, _ in found})
+    per_agent = {a: [r for _, b, r in found if b == a] for a in agents}
+    score = {j: min(math.prod(r[j] for r in rs) ** (1 / len(rs)) for rs in per_agent.values()) for j in shared}
     if not score:
-        return 1, [p for p, _ in found]
+        return 1, sources
     # J jobs at a time make each job take about J times as long: more only for a real gain
     best = max(score.values())
-    return min(j for j in score if score[j] * MIN_GAIN >= best), [p for p, _ in found]
+    return min(j for j in score if score[j] * MIN_GAIN >= best), sources
 
 
 def resolve_jobs_at_a_time(slots: int | str) -> int:

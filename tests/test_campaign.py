@@ -86,7 +86,7 @@ def test_auto_jobs_at_a_time_is_the_best_measured_on_this_machine_class(tmp_path
     measured("s2r", {"1x2": 1.0, "2x1": 3.0}, flags=["avx2"])  # another CPU class
     measured("s2r", {"1x4": 1.0, "2x2": 3.0}, cores=4)  # another core count
     assert cp.measured_jobs_at_a_time(cpu, "bf16-mixed", 2, tmp_path) == (2, [a])
-    b = measured("s2r", {"1x2": 1.0, "2x1": 0.5})  # the agents disagree: the geometric mean decides (0.92 < 1)
+    b = measured("s2r", {"1x2": 1.0, "2x1": 0.5})  # the agents disagree: the lower decides
     assert b.name.endswith("_2c.json") and b != a
     assert cp.measured_jobs_at_a_time(cpu, "bf16-mixed", 2, tmp_path) == (1, sorted([a, b]))
     assert cp.measured_jobs_at_a_time({"model": "Test CPU", "flags": ["avx2"]}, "32-true", 2, tmp_path)[0] == 1
@@ -94,8 +94,12 @@ def test_auto_jobs_at_a_time_is_the_best_measured_on_this_machine_class(tmp_path
     assert again.name.endswith("_2c_2.json") and b.is_file()
     for path in (b, again):
         path.unlink()
-    measured("s2r", {"1x2": 1.0, "2x1": 0.7})  # with rad's 1.7: 1.09, short of the 10 % a second job must buy
-    assert cp.measured_jobs_at_a_time(cpu, "bf16-mixed", 2, tmp_path)[0] == 1
+    s2r = measured("s2r", {"1x2": 1.0, "2x1": 1.05})  # rad gains, s2r does not: its jobs would only take twice as long
+    assert cp.measured_jobs_at_a_time(cpu, "bf16-mixed", 2, tmp_path)[0] == 1  # (a geometric mean, 1.34, would run 2)
+    s2r.unlink()
+    measured("s2r", {"1x2": 1.0, "2x1": 1.5})
+    measured("s2r", {"1x2": 1.0, "2x1": 1.3})  # an agent's repeats: their geometric mean, 1.40, against rad's 1.7
+    assert cp.measured_jobs_at_a_time(cpu, "bf16-mixed", 2, tmp_path)[0] == 2
     steady = measured("curl", {"1x2": 1.0, "2x1": 2.0})
     data = json.loads(steady.read_text())  # a steady-state figure overrides the whole-run one
     data["configs"][1]["steady_throughput_vs_alone"] = 1.02
