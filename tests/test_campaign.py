@@ -427,9 +427,9 @@ def test_the_stop_after_deadline_ends_a_generalisation_in_progress(tmp_path: Pat
 
     monkeypatch.setattr(cp.subprocess, "Popen", slow_evaluation)
     c = cp.Campaign([job], root, tmp_path / "results", 1, False, stop_after_s=0.5)
-    t0 = time.monotonic()
     assert c._generalise(job) is None  # stopped: the job is finished again on resume
-    assert c.stopping and time.monotonic() - t0 < 30 and started[0].poll() is not None
+    # the evaluation was ended by a signal, not waited for (it would have slept 60 s, then exited 0)
+    assert c.stopping and started[0].poll() is not None and started[0].returncode < 0
     state = json.loads((root / cp.STATE).read_text())
     assert state["evaluating"] == {} and state["run_dirs"] == {}  # not training, not evaluating
 

@@ -59,6 +59,7 @@ def test_update_mode_runs_each_loss_as_a_graph_compiled_once_per_process() -> No
     for fn in (SACModule._td_target_graph, SACModule._critic_graph, SACModule._actor_graph, _aux_graph):
         assert fn in compilation._TWINS
     compiled = compilation.graphs_compiled()
+    assert compiled >= 4  # the four graphs above, each compiled at least once
     for _ in range(2):
         m.update(batch)
     again = make_module("update", seed=1)  # a module built again in this process, e.g. a resume

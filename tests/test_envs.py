@@ -230,6 +230,7 @@ def test_an_explicit_backend_that_cannot_render_is_refused_in_one_line(monkeypat
 def test_gl_backend_falls_back_and_caches_choice(monkeypatch) -> None:
     monkeypatch.delenv("MUJOCO_GL", raising=False)
     monkeypatch.delenv("PYOPENGL_PLATFORM", raising=False)
+    monkeypatch.delenv(rendering._CHECKED, raising=False)
     monkeypatch.delitem(sys.modules, "dm_control._render", raising=False)
     tried = []
 
@@ -243,6 +244,9 @@ def test_gl_backend_falls_back_and_caches_choice(monkeypatch) -> None:
     assert (
         rendering.os.environ["MUJOCO_GL"] == "osmesa" == rendering.os.environ["PYOPENGL_PLATFORM"]
     )
+    # cached for this process and its children: a second call (a worker, an eval) probes nothing
+    assert rendering.ensure_gl_backend() == "osmesa" and tried == ["egl", "osmesa"]
+    assert rendering.os.environ[rendering._CHECKED] == "osmesa"
 
 
 def test_gl_backend_errors(monkeypatch) -> None:

@@ -4,6 +4,7 @@ arithmetic, finiteness, and that the S2R loss gets the critic's target encoder."
 from __future__ import annotations
 
 import copy
+from typing import Any
 
 import pytest
 import torch
@@ -41,9 +42,9 @@ def param_groups(m: SACModule) -> dict[str, list[nn.Parameter]]:
     return groups
 
 
-def record_routing(m: SACModule) -> dict[str, set[str]]:
+def record_routing(m: SACModule, batch: Any = None) -> dict[str, set[str]]:
     """Backprop each loss alone (grads cleared before each, no step) and note which groups got
-    gradient."""
+    gradient (on `batch`, a random pixel batch by default)."""
     groups = param_groups(m)
     seen: dict[str, set[str]] = {}
 
@@ -60,7 +61,7 @@ def record_routing(m: SACModule) -> dict[str, set[str]]:
             p.grad = None
 
     m.on_loss, m.apply_steps = observe, False
-    m.update(random_batch())
+    m.update(random_batch() if batch is None else batch)
     return seen
 
 
@@ -135,16 +136,13 @@ def test_state_sac_routing() -> None:
     assert groups["convs"] == [] and groups["critic_head"] == []
     b = random_batch()
     state = torch.rand(8, 5)
-    m.update(
-        type(b)(
-            obs=state,
-            action=b.action,
-            reward=b.reward,
-            next_obs=state,
-            not_done=b.not_done,
-            discount=b.discount,
-        )
-    )
+    batch = type(b)(obs=state, action=b.action, reward=b.reward, next_obs=torch.rand(8, 5),
+                    not_done=b.not_done, discount=b.discount)
+    seen = record_routing(m, batch)
+    # no encoder: the critic loss moves the Q heads only, the actor loss the actor only
+    assert seen["critic_loss"] == {"critic_q"}
+    assert seen["actor_loss"] == {"actor"}
+    assert seen["alpha_loss"] == {"log_alpha"}
     assert m.counters.updates == 1
 
 
@@ -373,5 +371,7 @@ def test_a_resume_with_another_number_of_ranks_is_refused() -> None:
     m._trainer = SimpleNamespace(world_size=2)  # type: ignore[assignment]
     m.on_load_checkpoint(saved)
     assert m.counters.env_steps == 800
-    m._trainer = None
-    m.on_load_checkpoint(saved)  # no trainer (evaluate, export): read as it is
+    fresh = make_module()  # no trainer (evaluate, export): read as it is, whatever its world size
+    fresh._trainer = None
+    fresh.on_load_checkpoint(saved)
+    assert (fresh.counters.env_steps, fresh.counters.world_size) == (800, 2)

@@ -20,11 +20,15 @@ def make_module(prec: str, aux: bool = True, seed: int = 0, **kw) -> SACModule:
                      aux=a, precision=prec, **kw)
 
 
-def test_resolve_names_and_auto() -> None:
+def test_resolve_names_and_auto(monkeypatch: pytest.MonkeyPatch) -> None:
     cpu = torch.device("cpu")
     assert precision.resolve("32-true", cpu) == "32-true"
     assert precision.resolve("bf16-mixed", cpu) == "bf16-mixed"
-    assert precision.resolve("auto", cpu) == ("bf16-mixed" if precision.bf16_fast(cpu) else "32-true")
+    for native, expected in ((True, "bf16-mixed"), (False, "32-true")):
+        monkeypatch.setattr(torch.ops.mkldnn, "_is_mkldnn_bf16_supported", lambda native=native: native)
+        assert precision.bf16_fast(cpu) is native
+        assert precision.resolve("auto", cpu) == expected
+    monkeypatch.undo()
     with pytest.raises(ValueError, match="trainer.precision='16-mixed' is invalid; allowed: 32-true"):
         precision.resolve("16-mixed", cpu)
     with pytest.raises(ValueError, match="precision='auto' is invalid"):

@@ -301,6 +301,7 @@ def test_reward_only_and_ceb_reuse_skip_the_target_encoder() -> None:
     enc, tgt = encoders()
     sizes = _record_batch_sizes(tgt)
     make_loss(2, predict="reward")(make_batch(2), enc, tgt)
+    assert sizes == []  # reward-only: no latent target, so the target encoder never runs
     with torch.no_grad():  # stand-in for the critic step's target features
         feat0 = tgt(make_batch(1).next_views[0])
     sizes.clear()

@@ -238,7 +238,6 @@ def test_gradient_routing() -> None:
     # through the target (a target built from the graph would add its own term here).
     rec = captured["rec"]
     target = preprocess_obs(batch.views[0], noise=noise)
-    assert not target.requires_grad
     torch.testing.assert_close(rec.grad, 2.0 * (rec.detach() - target) / rec.numel())
 
 

@@ -56,8 +56,14 @@ def test_the_submitit_local_launcher_runs_a_seed_sweep(tmp_path: Path) -> None:
     assert all((d / "checkpoints" / "last.ckpt").is_file() for d in dirs)
     # ${hydra:...} resolved inside each job, to the launcher's cpus_per_task (1), not trainer's `auto`
     assert [OmegaConf.load(d / "config.yaml").trainer.threads for d in dirs] == [1, 1]
+    stamps = [(d / "checkpoints" / "last.ckpt").stat().st_mtime_ns for d in dirs]
     again = sweep(tmp_path, "hydra/launcher=local", "seed=1,2", "resume=auto", LOCAL_THREADS)  # a requeue: both resume
     assert again.returncode == 0, again.stderr[-2000:]
+    # each job found its own finished run and continued it in place: no new run dirs, no start
+    # set aside as abandoned, the final checkpoints kept (nothing was left to train)
+    assert run_dirs(tmp_path / "runs") == dirs
+    assert not [d for d in dirs if (d / "abandoned_start").exists()]
+    assert [(d / "checkpoints" / "last.ckpt").stat().st_mtime_ns for d in dirs] == stamps
 
 
 @pytest.mark.parametrize("gpus", [None, "2"])
