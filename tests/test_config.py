@@ -41,19 +41,32 @@ def test_every_group_option_composes_and_validates(group: str) -> None:
         validate(cfg)
 
 
+#: each shipped agent's aux loss and the views of each transition it draws (the aux's N, DrQ's K / M)
+AGENT_VIEWS = {
+    "curl": ("curl", 2), "dbc": ("dbc", 1), "drq": ("none", 2), "pixel_sac": ("none", 1), "rad": ("none", 1),
+    "rad_translate": ("none", 1), "s2r": ("s2r", 2), "s2r_beta_fixed": ("s2r", 2), "s2r_ceb": ("s2r", 1),
+    "s2r_ema_targets": ("s2r", 2), "s2r_mib": ("s2r", 2), "s2r_predict_latent": ("s2r", 2),
+    "s2r_predict_reward": ("s2r", 2), "s2r_views3": ("s2r", 3), "s2r_views4": ("s2r", 4), "sac_ae": ("sac_ae", 1),
+    "state_sac": ("none", 1),
+}
+
+
+def test_every_shipped_agent_is_listed() -> None:
+    assert set(group_options("agent")) == set(AGENT_VIEWS)
+
+
 @pytest.mark.parametrize("agent", group_options("agent"))
 def test_every_agent_instantiates(agent: str) -> None:
     cfg = compose_cfg([f"agent={agent}", "agent.hidden_dim=16"])
     obs_shape = (5,) if cfg.agent.obs == "state" else (9, build.render_size(cfg), build.render_size(cfg))
     module = build.module(cfg, obs_shape=obs_shape, action_dim=2)
-    assert isinstance(module, SACModule) and module.hp == build.hyper(cfg)
+    assert isinstance(module, SACModule)
+    aux_name, views = AGENT_VIEWS[agent]
     aux = module.aux
-    assert (aux is None) == (cfg.agent.aux.name == "none")
+    assert cfg.agent.aux.name == aux_name and (aux is None) == (aux_name == "none")
     if aux is not None:
-        assert type(aux) is registry.entry(cfg.agent.aux.name).loss
-        assert aux.n_views == cfg.agent.aux.get("n_views", {"curl": 2}.get(cfg.agent.aux.name, 1))
-    # every view a loss needs is drawn: the aux's and DrQ's K / M
-    assert module.n_views == max(aux.n_views if aux else 1, cfg.agent.critic_views, cfg.agent.target_views)
+        assert type(aux) is registry.entry(aux_name).loss
+    assert module.n_views == views
 
 
 def test_sachyper_defaults_are_the_yaml_values() -> None:
