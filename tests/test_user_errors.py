@@ -558,3 +558,23 @@ def test_help_and_a_bad_value_answer_without_the_training_stack(args: list[str],
     if args != ["--help"]:
         assert "exit 2" in out.stdout and one_error(out.stderr).startswith("error: ")
         assert not list(tmp_path.iterdir())  # nothing written
+
+
+def test_compare_refuses_what_is_not_a_run_dir_in_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from s2r_lightning.compare import main
+
+    half = tmp_path / "half"
+    half.mkdir()
+    (half / "metrics.csv").write_text("env_step\n0\n")
+    damaged = tmp_path / "damaged"
+    (damaged / "checkpoints").mkdir(parents=True)
+    (damaged / "metrics.csv").write_text("env_step\n0\n")
+    (damaged / "checkpoints" / "last.ckpt").write_bytes(b"not a checkpoint")
+    for args, needle in (([str(tmp_path / "nope"), str(half)], "has no metrics.csv"),
+                         ([str(half), str(half)], "has no checkpoints/last.ckpt"),
+                         ([str(damaged), str(damaged)], "cannot read the runs to compare"),
+                         ([str(half)], "usage:")):
+        with pytest.raises(SystemExit) as exit_:
+            main(args)
+        err = capsys.readouterr().err
+        assert exit_.value.code == 2 and needle in err and err.count("\n") == 1 and "Traceback" not in err, err

@@ -3,12 +3,14 @@
     python -m s2r_lightning.compare runs/a runs/b
 
 Compares metrics.csv (every column but the wall-clock perf/ rates) and the parameters, counters
-of checkpoints/last.ckpt. Exit code 0 when identical, 1 otherwise (the first difference printed).
+of checkpoints/last.ckpt. Exit code 0 when identical, 1 otherwise (the first difference printed),
+2 for an argument that is not a run directory with both files.
 """
 
 from __future__ import annotations
 
 import csv
+import pickle
 import sys
 from pathlib import Path
 
@@ -40,13 +42,34 @@ def first_difference(a: str | Path, b: str | Path) -> str | None:
     return None
 
 
-def main() -> None:
-    if len(sys.argv) != 3:
+def run_dir_problem(run_dir: str | Path) -> str | None:
+    """Why `run_dir` cannot be compared (one line), or None: it needs its metrics.csv and a
+    checkpoints/last.ckpt."""
+    d = Path(run_dir)
+    for need in (d / "metrics.csv", d / "checkpoints" / "last.ckpt"):
+        if not need.is_file():
+            return f"{str(run_dir)!r} has no {need.relative_to(d)}; allowed: a run directory of s2r-lightning"
+    return None
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Exit 0 when the runs are identical, 1 when they differ, 2 on bad input (one line)."""
+    args = sys.argv[1:] if argv is None else argv
+    if len(args) != 2:
         print("usage: python -m s2r_lightning.compare RUN_DIR_A RUN_DIR_B", file=sys.stderr)
         raise SystemExit(2)
-    diff = first_difference(sys.argv[1], sys.argv[2])
+    for run_dir in args:
+        problem = run_dir_problem(run_dir)
+        if problem is not None:
+            print(f"error: {problem}", file=sys.stderr)
+            raise SystemExit(2)
+    try:
+        diff = first_difference(*args)
+    except (OSError, EOFError, RuntimeError, KeyError, pickle.UnpicklingError) as err:  # a damaged file
+        print(f"error: cannot read the runs to compare: {type(err).__name__}: {err}", file=sys.stderr)
+        raise SystemExit(2) from None
     if diff is None:
-        print(f"identical: {len(metric_rows(sys.argv[1]))} metric rows, final parameters and counters")
+        print(f"identical: {len(metric_rows(args[0]))} metric rows, final parameters and counters")
         raise SystemExit(0)
     print(f"different: {diff}")
     raise SystemExit(1)
