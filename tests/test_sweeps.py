@@ -128,6 +128,23 @@ def test_make_sweep_refuses_seeds_it_cannot_read(seeds: str) -> None:
     assert "s2r_lightning.train" not in out.stdout  # nothing started
 
 
+@pytest.mark.parametrize("trials", ["0", "-2", "x", ""])
+def test_make_tune_refuses_a_search_of_no_trials(trials: str) -> None:
+    repo = Path(__file__).resolve().parents[1]
+    out = subprocess.run(["make", "-s", "-C", str(repo), "tune", f"TRIALS={trials}", "STAMP="],
+                         capture_output=True, text=True, timeout=60)
+    assert out.returncode != 0 and f"error: TRIALS='{trials}' is invalid; allowed: an integer >= 1" in out.stderr
+    assert "s2r_lightning.train" not in out.stdout  # nothing started
+
+
+def test_the_direct_form_of_a_search_of_no_trials_is_one_line() -> None:
+    from s2r_lightning.config import ConfigError, preprocess_argv
+
+    with pytest.raises(ConfigError, match=r"^hydra\.sweeper\.n_trials='0' is invalid; allowed: an integer >= 1"):
+        preprocess_argv(["-m", "hydra/sweeper=tune", "hydra.sweeper.n_trials=0"])
+    assert "hydra.sweeper.n_trials=5" in preprocess_argv(["-m", "hydra/sweeper=tune", "hydra.sweeper.n_trials=5"])
+
+
 @pytest.mark.parametrize(("visible", "devices", "job", "expected"), [
     (["0", "1", "2", "3"], 1, 2, ["2"]),
     (["0", "1", "2", "3"], 1, 5, ["1"]),  # more jobs than GPUs: round robin

@@ -183,7 +183,17 @@ def preprocess_argv(argv: Sequence[str]) -> list[str]:
         raise ConfigError(f"{group}={value!r} is not a known {group}; allowed: {', '.join(options)}, "
                           f"or a file of your own, DIR/{group}/{value}.yaml, with --config-dir DIR")
     check_sweep_run_dir(out)
+    check_trials(out)
     return out
+
+
+def check_trials(argv: Sequence[str]) -> None:
+    """ConfigError for a search of no trials (`hydra.sweeper.n_trials=0`): Optuna's sweeper would
+    start, run nothing and fail with a traceback asking for the best of no trials."""
+    for arg in argv:
+        m = re.fullmatch(r"\+{0,2}hydra\.sweeper\.n_trials=(.*)", arg)
+        if m and not re.fullmatch(r"[1-9]\d*", m.group(1).strip()):
+            raise ConfigError(f"hydra.sweeper.n_trials={m.group(1)!r} is invalid; allowed: an integer >= 1 (the trials of the search)")
 
 
 def _check_swept_names(group: str, options: list[str], config_dir: Path | None) -> None:
