@@ -149,6 +149,7 @@ def test_rad_translate_renders_at_the_canvas_and_pastes_its_centre() -> None:
         (["agent=rad_translate", "agent.translate_size=120"], "agent.translate_size"),
         (["agent=rad_translate", "agent.crop_size=96"], "agent.crop_size"),
         (["agent=state_sac", "agent.aux.name=curl"], "agent.aux.name"),
+        (["trainer.accelerator=tpu"], "trainer.accelerator"),
     ],
 )
 def test_validate_names_the_key(overrides: list[str], key: str) -> None:
@@ -175,6 +176,16 @@ def test_cli_bad_input_is_one_line_exit_2_and_leaves_nothing(tmp_path: Path, arg
     assert must_name in lines[0] and allowed in lines[0]
     assert not run_dir.exists()
     assert sorted(p.name for p in tmp_path.iterdir()) == []  # no stray log or output folders
+
+
+@pytest.mark.skipif(torch.cuda.is_available(), reason="a machine with a CUDA GPU accepts the request")
+def test_a_gpu_run_on_a_machine_without_one_is_one_line_and_leaves_nothing(tmp_path: Path) -> None:
+    run_dir = tmp_path / "run"
+    proc = run_cli("trainer.accelerator=gpu", "steps=8", f"run_dir={run_dir}", "logger.progress=false", cwd=tmp_path)
+    assert proc.returncode == 2, proc.stderr
+    errors = [ln for ln in proc.stderr.strip().splitlines() if ln.startswith("error:")]
+    assert len(errors) == 1 and "no CUDA GPU; allowed here: auto, cpu" in errors[0], proc.stderr
+    assert "Traceback" not in proc.stderr and not run_dir.exists()
 
 
 def test_empty_background_dir_is_refused(tmp_path: Path) -> None:

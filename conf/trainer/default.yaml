@@ -1,5 +1,5 @@
 # Lightning Trainer arguments (the fit length comes from `steps`, never from max_steps).
-accelerator: auto            # auto | cpu | gpu
+accelerator: auto            # auto | cpu | gpu (cuda: the same)
 devices: 1                   # processes / GPUs per node; >1 with strategy=ddp: one env + buffer per rank
 num_nodes: 1                 # nodes (SLURM / torchrun cluster environments)
 strategy: auto               # auto | ddp (auto with devices > 1 or num_nodes > 1: ddp)

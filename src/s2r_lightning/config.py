@@ -441,6 +441,7 @@ def validate(cfg: DictConfig) -> None:
             raise ConfigError(f"setting={cfg.setting.name!r} needs pixel observations; agent.obs=state sees no background")
         for k in ("source_dir", "eval_source_dir"):
             _check_media_dir(f"setting.background.{k}", get(cfg, f"setting.background.{k}"), exts)
+    check(cfg, "trainer.accelerator", choice("auto", "cpu", "gpu", "cuda"), "auto, cpu, gpu, cuda")
     check(cfg, "trainer.devices", lambda v: v == "auto" or int_at_least(1)(v), "auto or an integer >= 1")
     check(cfg, "trainer.num_nodes", int_at_least(1), "an integer >= 1")
     # ddp_spawn and the rest: DDP without the unused-parameter search the partial backward passes

@@ -14,6 +14,8 @@ from typing import Any
 
 import lightning as L
 import numpy as np
+import torch
+from lightning.fabric.utilities.exceptions import MisconfigurationException
 from lightning.pytorch.callbacks import ModelCheckpoint
 from omegaconf import DictConfig, OmegaConf
 
@@ -158,8 +160,10 @@ def _trainer(cfg: DictConfig, callbacks: list[L.Callback], resume_step: int | No
             enable_progress_bar=False, enable_model_summary=False, num_sanity_val_steps=0,
             limit_val_batches=0, log_every_n_steps=1, default_root_dir=cfg.run_dir,
         )
-    except (ValueError, TypeError) as err:  # Lightning's own checks of accelerator / strategy / devices
+    except (ValueError, TypeError, MisconfigurationException) as err:  # Lightning's checks of accelerator / strategy / devices
         first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
+        if str(t.accelerator) in ("gpu", "cuda") and not torch.cuda.is_available():
+            first += f" (trainer.accelerator={t.accelerator} on a machine where torch sees no CUDA GPU; allowed here: auto, cpu)"
         raise ConfigError(f"trainer: {first}") from None
 
 
