@@ -119,22 +119,23 @@ def test_make_sweep_turns_a_seed_range_into_hydra_syntax(tmp_path: Path) -> None
     assert '"seed=1,3,4,5,9"' in make_sweep_line("SEEDS=1,3-5,9,4")  # ranges among seeds, duplicates once
 
 
+def assert_make_refuses(target: str, variable: str, value: str, allowed: str) -> None:
+    """`make target VARIABLE=value` fails naming the variable and what is allowed, starting nothing."""
+    repo = Path(__file__).resolve().parents[1]
+    out = subprocess.run(["make", "-s", "-C", str(repo), target, f"{variable}={value}", "STAMP="],
+                         capture_output=True, text=True, timeout=60)
+    assert out.returncode != 0 and f"error: {variable}='{value}' is invalid; allowed: {allowed}" in out.stderr
+    assert "s2r_lightning.train" not in out.stdout  # nothing started
+
+
 @pytest.mark.parametrize("seeds", ["5-1", "1-", "a", "1,,2", "1-3-5", ""])
 def test_make_sweep_refuses_seeds_it_cannot_read(seeds: str) -> None:
-    repo = Path(__file__).resolve().parents[1]
-    out = subprocess.run(["make", "-s", "-C", str(repo), "sweep", f"SEEDS={seeds}", "STAMP="],
-                         capture_output=True, text=True, timeout=60)
-    assert out.returncode != 0 and f"error: SEEDS='{seeds}' is invalid; allowed: seeds and ranges" in out.stderr
-    assert "s2r_lightning.train" not in out.stdout  # nothing started
+    assert_make_refuses("sweep", "SEEDS", seeds, "seeds and ranges")
 
 
 @pytest.mark.parametrize("trials", ["0", "-2", "x", ""])
 def test_make_tune_refuses_a_search_of_no_trials(trials: str) -> None:
-    repo = Path(__file__).resolve().parents[1]
-    out = subprocess.run(["make", "-s", "-C", str(repo), "tune", f"TRIALS={trials}", "STAMP="],
-                         capture_output=True, text=True, timeout=60)
-    assert out.returncode != 0 and f"error: TRIALS='{trials}' is invalid; allowed: an integer >= 1" in out.stderr
-    assert "s2r_lightning.train" not in out.stdout  # nothing started
+    assert_make_refuses("tune", "TRIALS", trials, "an integer >= 1")
 
 
 def test_the_direct_form_of_a_search_of_no_trials_is_one_line() -> None:
