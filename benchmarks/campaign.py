@@ -219,8 +219,9 @@ def measured_jobs_at_a_time(cpu: dict[str, Any], precision: str, cores: int,
         return 1, []
     sources = [p for p, _, _ in found]
     shared = set.intersection(*(set(r) for _, _, r in found))
-    agents = sorted({a for _, a, _ in found})
-    per_agent = {a: [r for _, b, r in found if b == a] for a in agents}
+    per_agent: dict[str, list[dict[int, float]]] = {}
+    for _, agent, ratios in found:
+        per_agent.setdefault(agent, []).append(ratios)
     score = {j: min(math.prod(r[j] for r in rs) ** (1 / len(rs)) for rs in per_agent.values()) for j in shared}
     if not score:
         return 1, sources

@@ -14,7 +14,6 @@ from typing import Any
 
 import lightning as L
 import numpy as np
-import torch
 from lightning.fabric.utilities.exceptions import MisconfigurationException
 from lightning.pytorch.callbacks import ModelCheckpoint
 from omegaconf import DictConfig, OmegaConf
@@ -162,7 +161,7 @@ def _trainer(cfg: DictConfig, callbacks: list[L.Callback], resume_step: int | No
         )
     except (ValueError, TypeError, MisconfigurationException) as err:  # Lightning's checks of accelerator / strategy / devices
         first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
-        if str(t.accelerator) in ("gpu", "cuda") and not torch.cuda.is_available():
+        if str(t.accelerator) in ("gpu", "cuda") and _device(t).type == "cpu":
             first += f" (trainer.accelerator={t.accelerator} on a machine where torch sees no CUDA GPU; allowed here: auto, cpu)"
         raise ConfigError(f"trainer: {first}") from None
 
