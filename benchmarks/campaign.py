@@ -565,7 +565,7 @@ class Campaign:
         job.proc = None
         job.reached = reached(job.run_dir)
         minutes = (time.time() - job.started) / 60
-        done = rc == 0 and job.reached >= final_step(job.steps, run_action_repeat(job.run_dir) or 1)
+        done = rc == 0 and job.reached >= final_step(job.steps, run_action_repeat(job.run_dir))
         evaluated = self._generalise(job) if done and job.generalise else ({}, [])
         generalisation, failed = evaluated if evaluated is not None else (None, [])
         if done and failed:  # an entry without a setting it asks for would never be completed

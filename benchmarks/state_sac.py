@@ -188,7 +188,7 @@ def collect(run: Run) -> None:
     if metrics.is_file():
         run.evals, run.ms_per_env_step = read_curve(metrics), training_ms_per_env_step(metrics)
     if (run.path / "config.yaml").is_file():
-        run.action_repeat = run_action_repeat(run.path) or run.action_repeat
+        run.action_repeat = run_action_repeat(run.path)
 
 
 def mean_std(values: list[float]) -> tuple[float, float]:

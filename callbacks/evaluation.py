@@ -41,13 +41,21 @@ def _frame_hwc(obs: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(obs[-3:].transpose(1, 2, 0))
 
 
+def even_frames(frames: list[np.ndarray]) -> list[np.ndarray]:
+    """(H, W, 3) frames with H and W made even by repeating the last row / column: H.264 in
+    yuv420p needs even sides, and ffmpeg writes an empty file for an odd one (an 85 x 85 render)."""
+    h, w = frames[0].shape[:2]
+    pad = ((0, h % 2), (0, w % 2), (0, 0))
+    return frames if pad == ((0, 0), (0, 0), (0, 0)) else [np.pad(f, pad, mode="edge") for f in frames]
+
+
 def write_mp4(path: Path, frames: list[np.ndarray], fps: int) -> None:
     import imageio.v2 as imageio
 
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(".tmp.mp4")
     # macro_block_size=1: frames of any size (100x100 is not a multiple of 16).
-    imageio.mimwrite(tmp, frames, fps=fps, macro_block_size=1)
+    imageio.mimwrite(tmp, even_frames(frames), fps=fps, macro_block_size=1)
     tmp.replace(path)
 
 

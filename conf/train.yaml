@@ -19,7 +19,7 @@ steps: 100000                # training budget in ENV steps, summed over all ran
 # are appended (e.g. .../seed_1/agent.batch_size=256), so every job gets its own directory.
 run_dir: runs/${task.name}/${agent.name}/${setting.name}/seed_${seed}${s2r_sweep_suffix:}
 resume: null                 # null: new run (refused if run_dir holds checkpoints) | last | auto (newest loadable checkpoint, else afresh: for requeues) | a checkpoint path
-allow_config_change: false   # resume even if the checkpoint's task/agent/shapes differ (dangerous)
+allow_config_change: false   # resume even if task/agent/hyperparameters differ (dangerous; shapes must match)
 
 env:
   image_size: 100            # rendered frame size in pixels before the crop (RAD: 100)

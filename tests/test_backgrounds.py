@@ -201,3 +201,14 @@ def test_missing_or_empty_source_dir(tmp_path: Path) -> None:
         spec = BackgroundSpec(kind, source_dir=str(directory))
         with pytest.raises(ValueError, match=f"setting.background.source_dir.*{what}"):
             make_env("cartpole_swingup", seed=0, image_size=SIZE, background=spec)
+
+
+def test_a_source_dir_under_home_is_found_as_the_config_check_finds_it(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from s2r_lightning.envs.backgrounds import IMAGE_EXTENSIONS, _list_media
+
+    monkeypatch.setenv("HOME", str(tmp_path))
+    (tmp_path / "pics").mkdir()
+    (tmp_path / "pics" / "a.png").write_bytes(b"")
+    assert _list_media("~/pics", IMAGE_EXTENSIONS, "images") == [str(tmp_path / "pics" / "a.png")]
+    with pytest.raises(ValueError, match=r"^setting\.background\.eval_source_dir='~/none' is invalid; allowed: a directory"):
+        _list_media("~/none", IMAGE_EXTENSIONS, "images", "setting.background.eval_source_dir")

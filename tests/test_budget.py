@@ -26,4 +26,4 @@ def test_a_run_directory_says_its_action_repeat(tmp_path: Path) -> None:
     (tmp_path / "config.yaml").write_text("task:\n  name: cup_catch\n  action_repeat: 4\n")
     assert run_action_repeat(tmp_path) == 4
     (tmp_path / "config.yaml").write_text("task:\n  name: hopper_stand\n  action_repeat: null\n")
-    assert run_action_repeat(tmp_path) is None
+    assert run_action_repeat(tmp_path) == default_action_repeat("hopper")  # null: the domain's, as the env resolves it

@@ -141,6 +141,13 @@ def test_rad_translate_renders_at_the_canvas_and_pastes_its_centre() -> None:
         (["agent=dbc", "agent.aux.transition=ensemble"], "agent.aux.transition"),
         (["agent=dbc", "agent.aux.bisim_coef=-0.5"], "agent.aux.bisim_coef"),
         (["agent=dbc", "replay.n_step=3"], "replay.n_step"),
+        (["agent=dbc", "agent.discount=1.0"], "agent.discount"),  # legal for SAC, not for the bisimulation metric
+        (["agent=drq", "agent.obs=state"], "agent.critic_views"),  # a state has one view
+        (["agent=state_sac", "agent.target_views=2"], "agent.target_views"),
+        (["agent=rad", "replay.n_step=3", "agent.init_steps=2"], "agent.init_steps"),  # no 3-step transition yet
+        (["agent=curl", "agent.batch_size=1"], "agent.batch_size"),  # no negatives
+        (["env.camera_id=-1"], "env.camera_id"),
+        (["task=cartpole_balance", "env.episode_length=4"], "env.episode_length"),  # the domain's repeat, 8
         (["agent=s2r", "replay.n_step=3"], "replay.n_step"),
         (["agent=drq", "agent.target_views=0"], "agent.target_views"),
         (["agent=drq", "agent.augment=identity"], "agent.critic_views"),
@@ -155,6 +162,19 @@ def test_rad_translate_renders_at_the_canvas_and_pastes_its_centre() -> None:
 def test_validate_names_the_key(overrides: list[str], key: str) -> None:
     with pytest.raises(ConfigError, match=key.replace(".", r"\.")):
         validate(compose_cfg(overrides))
+
+
+@pytest.mark.parametrize(
+    "overrides",
+    [
+        ["agent=s2r_ceb", "agent.augment=identity"],  # one view: CEB needs no augmentation
+        ["agent=rad", "replay.n_step=3", "agent.init_steps=3"],
+        ["agent=s2r", "agent.target_views=3"],  # S2R beside DrQ's K: the aux takes its first 2
+        ["task=cartpole_balance", "env.episode_length=8"],
+    ],
+)
+def test_validate_lets_through_what_runs(overrides: list[str]) -> None:
+    validate(compose_cfg(overrides))
 
 
 @pytest.mark.parametrize(

@@ -59,6 +59,7 @@ def test_defaults_per_domain() -> None:
         ({"episode_length": 4}, "episode_length"),  # shorter than one policy step (repeat 8)
         ({"seed": -1}, "seed"),
         ({"camera_id": 7}, "camera_id"),
+        ({"image_size": 500}, r"image_size=500 .*framebuffer is 640x480; allowed: an integer in 16\.\.480"),
     ],
 )
 def test_bad_arguments_name_the_field(kwargs: dict, field: str) -> None:

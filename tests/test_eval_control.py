@@ -181,3 +181,4 @@ def test_a_stop_signal_ends_an_evaluation_and_the_resumed_run_plays_it_first(
     monkeypatch.setattr(SACModule, "act_numpy", real)
     train(compose_cfg([*args, f"run_dir={cut}", "resume=last"]))
     assert eval_rows(cut) == eval_rows(straight)
+

@@ -90,6 +90,49 @@ def test_docs_block_from_the_ledger(tmp_path: Path) -> None:
     assert "+200" in text and "TestCPU" in text and "transcribed" in text
     assert "out/curves_cartpole_swingup.png" in text
     assert "| cartpole_swingup | s2r | default | 500 ± - (1) | +200 ± - (1 of 1) |" in readme.read_text()
+    # neither entry recorded its config: the check of configurations says it could not look at them
+    assert "Seeds without a recorded configuration" in text
+    assert "cartpole_swingup / s2r / default: s1 (transcribed, 2026-12-01)" in text
+
+
+def test_the_iqm_is_shown_from_four_seeds(tmp_path: Path) -> None:
+    from s2r_lightning.report import MIN_IQM_SEEDS
+
+    for seed, final in enumerate([100.0, 200.0, 300.0], start=1):
+        entry(tmp_path, "rad", seed, [0, 50, final])
+    col = summarise(scan(tmp_path), [100000], reps=200)["cartpole_swingup/rad/default"]["columns"]["100000"]
+    # three seeds: trim_mean(0.25) would trim nothing and its interval would be the range
+    assert MIN_IQM_SEEDS == 4 and col["n"] == 3 and col["iqm"] is None and col["iqm_lo"] is None
+    entry(tmp_path, "rad", 4, [0, 50, 1000.0])
+    col = summarise(scan(tmp_path), [100000], reps=200)["cartpole_swingup/rad/default"]["columns"]["100000"]
+    assert col["iqm"] == pytest.approx(250.0)  # the middle two of 100, 200, 300, 1000
+    assert col["iqm_lo"] <= col["iqm"] <= col["iqm_hi"]
+
+
+def test_every_pair_against_rad_is_listed_with_its_precisions(tmp_path: Path) -> None:
+    from s2r_lightning.report import report
+
+    root = tmp_path / "results"
+    entry(root, "rad", 1, [0, 100, 558])
+    entry(root, "rad", 1, [0, 100, 502], precision="bf16-mixed", date="2026-11-01")
+    entry(root, "rad", 2, [0, 100, 300])
+    entry(root, "s2r", 1, [0, 100, 658], precision="bf16-mixed")
+    entry(root, "s2r", 2, [0, 100, 400], precision="bf16-mixed")  # RAD has seed 2 in 32-true only
+    docs = tmp_path / "b.md"
+    docs.write_text("<!-- results:begin -->\n<!-- results:end -->\n")
+    report(root, tmp_path / "out", [100000], reps=50, docs=docs)
+    text = docs.read_text()
+    assert "| cartpole_swingup | s2r | rad | default | 100k | s1: 658b vs 502b, s2: 400b vs 300f | +128 ± 28 (2 of 2) |" in text
+    assert "s.e. = the sample standard deviation, n - 1" in text
+
+
+def test_an_evaluation_just_past_a_column_is_the_columns() -> None:
+    from s2r_lightning.report import RunRecord
+
+    # action repeat 3: the evaluation of the 10k cadence fires at the first policy step past 10000
+    r = RunRecord(Path("x"), "t", "rad", "default", 1, 3, {0.0: 1.0, 10002.0: 5.0, 19998.0: 7.0, 20001.0: 9.0})
+    assert r.at(10000) == 5.0 and r.at(10005) is None and r.at(9995) is None
+    assert r.at(20000) == 9.0  # two within one policy step: the nearer
 
 
 def test_runs_table_marks_wall_times_that_include_pauses(tmp_path: Path) -> None:
@@ -189,7 +232,7 @@ def test_a_variant_is_paired_with_its_own_agent(tmp_path: Path) -> None:
     docs.write_text("<!-- results:begin -->\n<!-- results:end -->\n")
     report(root, tmp_path / "out", [100000], reps=50, docs=docs)
     row = next(ln for ln in docs.read_text().splitlines() if ln.startswith("| cartpole_swingup | s2r+shared_crop | s2r |"))
-    assert "s1: 700 vs 600, s2: 650 vs 700, s3: 620 vs 500" in row and "+57 ± 54 (2 of 3)" in row
+    assert "s1: 700b vs 600b, s2: 650b vs 700b, s3: 620b vs 500b" in row and "+57 ± 54 (2 of 3)" in row
     assert "Variants against their own agent" in (tmp_path / "out" / "report.md").read_text()
 
 

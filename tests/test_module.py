@@ -375,3 +375,21 @@ def test_a_resume_with_another_number_of_ranks_is_refused() -> None:
     fresh._trainer = None
     fresh.on_load_checkpoint(saved)
     assert (fresh.counters.env_steps, fresh.counters.world_size) == (800, 2)
+
+
+@pytest.mark.parametrize(("aux", "critic_views", "target_views"), [("s2r", 1, 3), ("s2r", 3, 1), ("curl", 1, 3)])
+def test_an_aux_loss_gets_its_own_views_when_drq_draws_more(aux: str, critic_views: int, target_views: int) -> None:
+    """S2R (2 views) or CURL (2) beside DrQ's M / K > 2: the module draws max(...) views per
+    sample, the RL losses use theirs, the aux its first n_views."""
+    from s2r_lightning.losses.curl import CURLLoss
+
+    loss = MCEBLoss(feature_dim=50, action_dim=2, hidden_dim=32, latent_dim=16) if aux == "s2r" else CURLLoss(50)
+    hp = SACHyper(hidden_dim=32, crop_size=20, critic_views=critic_views, target_views=target_views)
+    m = SACModule(obs_shape=(9, 24, 24), action_dim=2, hp=hp, aux=loss)
+    assert m.n_views == 3 and loss.n_views == 2
+    seen: list[tuple[int, ...]] = []
+    forward = loss.forward
+    loss.forward = lambda batch, *a, **k: (seen.append(tuple(batch.views.shape)), forward(batch, *a, **k))[1]  # type: ignore[method-assign]
+    metrics = m.update(random_batch(8, size=24))
+    assert seen == [(2, 8, 9, 20, 20)]
+    assert all(torch.isfinite(v).all() for v in metrics.values())

@@ -121,7 +121,7 @@ def test_non_finite_returns_are_no_score_and_one_seed_has_no_interval(tmp_path: 
     assert rad["n"] == 0 and any("(at 50000)" in s for s in rad["not_reached"])
     s2r = result["summary"]["cartpole_swingup/s2r/default"]["columns"]["100000"]
     assert s2r["se"] is None and s2r["iqm_lo"] is None
-    assert "| 700 ± - (1) | 700 [-] |" in (tmp_path / "out" / "report.md").read_text()
+    assert "| 700 ± - (1) | - (n < 4) |" in (tmp_path / "out" / "report.md").read_text()
     assert "nan" not in (tmp_path / "out" / "report.md").read_text()
 
 
@@ -141,6 +141,18 @@ def test_curves_average_only_the_steps_every_seed_has() -> None:
     assert xs == [0.0, 10000.0] and list(mean) == [10.0, 200.0]  # never a mean over fewer seeds
     xs, _, se = common_curve([c])
     assert xs == [0.0, 8000.0, 10000.0] and list(se) == [0.0, 0.0, 0.0]
+
+
+def test_an_agents_aggregate_interval_does_not_depend_on_the_other_agents(tmp_path: Path) -> None:
+    for task in ("cartpole_swingup", "cup_catch"):
+        for seed in (1, 2, 3):
+            fake_run(tmp_path / "one", task, "rad", seed, {100000: 400.0 + 37 * seed * (task == "cup_catch")})
+            fake_run(tmp_path / "two", task, "rad", seed, {100000: 400.0 + 37 * seed * (task == "cup_catch")})
+            fake_run(tmp_path / "two", task, "curl", seed, {100000: 100.0 * seed})  # sorts before rad
+    alone = report(tmp_path / "one", tmp_path / "a", [100000], reps=100)["aggregate"]["columns"]["100000"]
+    beside = report(tmp_path / "two", tmp_path / "b", [100000], reps=100)["aggregate"]["columns"]["100000"]
+    assert set(beside) == {"curl", "rad"} and beside["rad"] == alone["rad"]
+    assert alone["rad"]["ci95"][0] < alone["rad"]["ci95"][1]  # a real interval, not a point
 
 
 def test_the_aggregate_and_its_profiles_are_reproducible(tmp_path: Path) -> None:

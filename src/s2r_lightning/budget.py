@@ -6,6 +6,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 
 def final_step(steps: int, repeat: int) -> int:
@@ -30,9 +31,18 @@ def task_action_repeat(task: str, overrides: Sequence[str] = ()) -> int:
     return int(repeat) if repeat else default_action_repeat(resolve_task(task)[0])
 
 
-def run_action_repeat(run_dir: Path) -> int | None:
-    """The action repeat in a run directory's config.yaml; None where the config leaves it null."""
+def config_action_repeat(task_cfg: Any) -> int:
+    """The action repeat a run trained with, from its config's `task` section: the value, or
+    (null: the generic task) the domain's default, as the environment resolves it."""
+    if task_cfg.get("action_repeat"):
+        return int(task_cfg.action_repeat)
+    from s2r_lightning.envs import default_action_repeat, resolve_task
+
+    return default_action_repeat(resolve_task(str(task_cfg.name))[0])
+
+
+def run_action_repeat(run_dir: Path) -> int:
+    """The action repeat of the run in `run_dir` (its config.yaml; null: the domain's default)."""
     from omegaconf import OmegaConf
 
-    repeat = OmegaConf.load(Path(run_dir) / "config.yaml").task.action_repeat
-    return int(repeat) if repeat else None
+    return config_action_repeat(OmegaConf.load(Path(run_dir) / "config.yaml").task)

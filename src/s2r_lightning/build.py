@@ -278,6 +278,15 @@ def buffer(cfg: DictConfig, env: Any, *, device: torch.device, rank: int, seed: 
     )
 
 
+def replay_layout(cfg: DictConfig, env: Any) -> dict[str, Any]:
+    """The layout a replay checkpoint must share with the buffer that loads it (the fields of
+    FrameReplayBuffer's saved config): capacity, frame shape and dtype, action size."""
+    pixels = len(env.observation_shape) == 3  # as buffer() decides it
+    return {"capacity": int(cfg.replay.capacity), "frame_shape": list(env.frame_shape),
+            "frame_dtype": np.dtype(np.uint8 if pixels else np.float32).str,
+            "action_dim": int(np.prod(env.action_shape))}
+
+
 def collector_factory(cfg: DictConfig, counters: Counters, first_env: Any | None = None) -> Any:
     """make(rank, world_size, device) -> Collector; rank r uses seed + 1000 r (own env and buffer)."""
 

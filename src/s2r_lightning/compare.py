@@ -36,8 +36,13 @@ def first_difference(a: str | Path, b: str | Path) -> str | None:
     cb = torch.load(Path(b) / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=False)
     if ca["counters"] != cb["counters"]:
         return f"counters: {ca['counters']} vs {cb['counters']}"
-    for key, value in ca["state_dict"].items():
-        if key not in cb["state_dict"] or not torch.equal(value, cb["state_dict"][key]):
+    sa, sb = ca["state_dict"], cb["state_dict"]
+    if set(sa) != set(sb):  # different modules (an aux loss, a view count): not the same experiment
+        only_a, only_b = sorted(set(sa) - set(sb)), sorted(set(sb) - set(sa))
+        side, names = ("A", only_a) if only_a else ("B", only_b)
+        return f"parameters: {len(names)} only in {side}, e.g. {names[0]}"
+    for key, value in sa.items():
+        if not torch.equal(value, sb[key]):
             return f"parameter {key} differs"
     return None
 

@@ -338,6 +338,17 @@ def _check_media_dir(key: str, path: Any, exts: tuple[str, ...]) -> None:
         raise ConfigError(f"{key}={str(path)!r} holds no {'/'.join(exts)} files; allowed: a directory of such files or null")
 
 
+def _domain_action_repeat(task: str) -> int | None:
+    """The default action repeat of `task`'s domain; None for a name that is no task (the
+    task.name check says so)."""
+    from s2r_lightning.envs import default_action_repeat, resolve_task
+
+    try:
+        return default_action_repeat(resolve_task(task)[0])
+    except ValueError:
+        return None
+
+
 def validate(cfg: DictConfig) -> None:
     """Raise ConfigError (one line) for the first invalid value; nothing is created on disk."""
     seed = check(cfg, "seed", int_at_least(0), "an integer >= 0")
@@ -347,11 +358,13 @@ def validate(cfg: DictConfig) -> None:
     check(cfg, "env.image_size", int_at_least(16), "an integer >= 16 (pixels)")
     check(cfg, "env.frame_stack", int_at_least(1), "an integer >= 1")
     check(cfg, "env.episode_length", int_at_least(1), "an integer >= 1 (env steps)")
-    check(cfg, "env.camera_id", lambda v: v is None or is_int(v), "null or an integer camera id")
+    check(cfg, "env.camera_id", lambda v: v is None or (is_int(v) and v >= 0), "null or an integer camera id >= 0")
     check(cfg, "task.name", lambda v: isinstance(v, str) and v != "", "a task name (e.g. cup_catch or any domain_task)")
     repeat = check(cfg, "task.action_repeat", lambda v: v is None or int_at_least(1)(v), "null or an integer >= 1")
+    if repeat is None:  # the generic task: the domain's default, as the environment resolves it
+        repeat = _domain_action_repeat(str(get(cfg, "task.name")))
     if repeat is not None:
-        check(cfg, "env.episode_length", lambda v: v >= repeat, f"an integer >= task.action_repeat ({repeat})")
+        check(cfg, "env.episode_length", lambda v: v >= repeat, f"an integer >= the action repeat ({repeat})")
     check(cfg, "task.critic_lr", lambda v: v is None or pos_float(v), "null or a float > 0")
     check(cfg, "task.actor_lr", lambda v: v is None or pos_float(v), "null or a float > 0")
     check(cfg, "replay.capacity", int_at_least(2), "an integer >= 2 (frame slots)")
@@ -392,9 +405,13 @@ def validate(cfg: DictConfig) -> None:
         views = check(cfg, a + k, lambda v: is_int(v) and 1 <= v <= 8, "an integer in 1..8")
         if views > 1 and aug == "identity":
             raise ConfigError(f"agent.{k}={views} is invalid with agent.augment='identity': every view would be identical; allowed: 1, or augment=crop|translate|shift")
+        if views > 1 and get(cfg, a + "obs") == "state":  # a state is not augmented: one view of it
+            raise ConfigError(f"agent.{k}={views} is invalid with agent.obs='state': a state has one view; allowed: 1")
     for k in ("feature_dim", "num_layers", "num_filters", "hidden_dim", "batch_size", "updates_per_step"):
         check(cfg, a + k, int_at_least(1), "an integer >= 1")
-    check(cfg, a + "init_steps", int_at_least(1), "an integer >= 1 (policy steps)")
+    # an n-step transition exists only after n policy steps: updates must not start before one does
+    check(cfg, a + "init_steps", int_at_least(max(1, n_step)),
+          f"an integer >= {max(1, n_step)} (policy steps; at least replay.n_step={n_step})")
     for k in ("actor_update_freq", "target_update_freq"):
         check(cfg, a + k, int_at_least(1), "an integer >= 1 (updates)")
     for k in ("actor_lr", "critic_lr", "alpha_lr", "init_temperature"):

@@ -88,6 +88,28 @@ def _resume_state(cfg: DictConfig, ckpt_path: Path) -> int:
     return int(c["env_steps"]) * int(c.get("world_size", 1))
 
 
+def _check_resume_layout(ckpt_path: Path, module: Any, replay_layout: dict[str, Any]) -> None:
+    """A checkpoint loads into this run only if every parameter and the replay keep their shapes:
+    a config change the checks let through (allow_config_change=true) may not change them.
+    ConfigError (one line) naming the first differences, before anything is written."""
+    import torch
+
+    ckpt = torch.load(ckpt_path, map_location="cpu", weights_only=False, mmap=True)
+    then = {k: tuple(v.shape) for k, v in ckpt["state_dict"].items()}
+    now = {k: tuple(v.shape) for k, v in module.state_dict().items()}
+    diffs = [f"{k}: {then.get(k, 'absent')} -> {now.get(k, 'absent')}" for k in sorted(set(then) | set(now))
+             if then.get(k) != now.get(k)]
+    if diffs:
+        shown = "; ".join(diffs[:3]) + ("; ..." if len(diffs) > 3 else "")
+        raise ConfigError(f"resume: this config builds networks of other shapes than the checkpoint's ({shown}); "
+                          "allowed: changes that keep every parameter's shape (learning rates, schedules, cadences)")
+    saved = ckpt.get(EnvDataModule.__qualname__, {}).get("buffer", {}).get("config")
+    if saved is not None and saved != replay_layout:
+        changed = "; ".join(f"{k}: {saved.get(k)!r} -> {v!r}" for k, v in replay_layout.items() if saved.get(k) != v)
+        raise ConfigError(f"resume: the checkpoint's replay has another layout ({changed}); allowed: the "
+                          "checkpoint's replay.capacity, render size and task")
+
+
 def _loggers(cfg: DictConfig, resume_step: int | None) -> list[Any]:
     from s2r_lightning.loggers import RunCSVLogger, RunTensorBoardLogger
 
@@ -224,6 +246,8 @@ def _train(cfg: DictConfig, early: EarlySignals, extra_callbacks: list[L.Callbac
     module = build.module(cfg, obs_shape=obs_shape, action_dim=action_dim, counters=counters,
                           precision=resolved_precision(cfg), channels_last=cfg.trainer.channels_last)
     module.run_config = OmegaConf.to_container(cfg, resolve=True)
+    if ckpt_path is not None:
+        _check_resume_layout(ckpt_path, module, build.replay_layout(cfg, first_env))
     stream = StreamConfig(
         budget_env_steps=int(cfg.steps), init_steps=int(cfg.agent.init_steps),
         updates_per_step=int(cfg.agent.updates_per_step), batch_size=int(cfg.agent.batch_size),

@@ -35,7 +35,7 @@ from pathlib import Path
 from typing import Any
 
 from s2r_lightning import diagnostics
-from s2r_lightning.budget import final_step
+from s2r_lightning.budget import config_action_repeat, final_step
 
 RUN_JSON = "run.json"
 CONFIG_YAML = "config.yaml"
@@ -212,7 +212,7 @@ def record(run_dir: Path, root: Path, key: Key, *, command: list[str], overrides
     meta: dict[str, Any] = {
         "source": "run", "task": key.task, "agent": key.agent, "variant": key.variant, "overrides": list(overrides),
         "setting": key.setting, "precision": precision, "seed": key.seed, "budget_env_steps": int(cfg.steps),
-        "action_repeat": int(cfg.task.action_repeat or 1), "env_steps": int(float(last["env_step"])),
+        "action_repeat": config_action_repeat(cfg.task), "env_steps": int(float(last["env_step"])),
         "updates": int(float(last["updates"])), "episodes": int(float(last["episodes"])),
         "final_return": float(last["return_mean"]), "wall_s": wall, "env_steps_per_s": rate, "paused_s": paused_s,
         "learning_env_steps_per_s": learning_rate(run_dir / "metrics.csv"),

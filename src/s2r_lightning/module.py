@@ -375,8 +375,10 @@ class SACModule(L.LightningModule):
         """The auxiliary representation loss (S2R's MCEB, ...) with its own optimiser: its
         targets come from the critic's target encoder."""
         assert self.aux is not None and opt.aux is not None
+        # The aux's own views: DrQ's M / K may draw more per sample than the aux has (S2R x DrQ)
+        n = self.aux.n_views
         aux_batch = AuxBatch(
-            views=views, next_views=next_views, action=batch.action, reward=batch.reward,
+            views=views[:n], next_views=next_views[:n], action=batch.action, reward=batch.reward,
             not_done=batch.not_done, target_next_feat=target_next_feat,
         )
         loss, metrics = compilation.call(

@@ -9,26 +9,32 @@ results-ledger entry (a folder holding run.json: s2r_lightning.ledger), groups t
 
 - a Table-1-style table: at each column (100k and 500k env steps by default) the mean +- standard
   error of the deterministic evaluation over seeds and the number of seeds, with the paper's
-  published mean +- std beside it (`published_scores.json`, shipped in the package). A run's
-  value at a column is its evaluation at that env step (within one policy step: a budget that is
-  not a multiple of the action repeat ends just short of it). Runs that have not reached a column
+  published mean +- std beside it (`published_scores.json`, shipped in the package); the standard
+  error is the sample standard deviation (n - 1) over sqrt(n). A run's value at a column is its
+  evaluation at that env step (the nearest within one policy step: a periodic evaluation fires
+  at the first policy step past the multiple, and a budget that is not a multiple of the action
+  repeat ends just short of it). Runs that have not reached a column
   are listed by name with the env step they reached and their budget, never silently dropped
   (the docs and the README list those that stopped short of their own budget);
 - learning curves, one PNG per task (`curves_<task>.png`, mean +- s.e. over seeds, one line per
   agent / setting, drawn at the evaluation steps every one of its seeds has, so a line never
   changes the seeds it averages; the published 100k / 500k points marked) and one grid of all tasks;
 - per group and column: the values per seed (with each run's precision), the IQM over seeds with
-  a 95 % bootstrap CI (rliable), and, for every agent with a `rad` group on the same task and
+  a 95 % bootstrap CI (rliable: scipy's trim_mean(0.25), which drops floor(n/4) seeds at each end;
+  shown from MIN_IQM_SEEDS seeds, as with fewer it trims nothing and its percentile interval is
+  the seeds' range), and, for every agent with a `rad` group on the same task and
   setting, the paired-by-seed difference (agent minus RAD: mean +- s.e. of the per-seed
   differences, and in how many seeds the agent is ahead; RAD's run of a seed in the agent's
   precision where it has one); for a variant group (`agent+variant`) also the paired difference to
-  its own agent (variant minus agent), the A/B it exists for. A seed with runs in several precisions counts once per column:
+  its own agent (variant minus agent), the A/B it exists for; every pair is listed with both
+  values and their precisions, so each paired figure can be rebuilt from the page. A seed with runs in several precisions counts once per column:
   the group's most common precision is taken among its runs that reached the column. A run
   directory under a folder named `<agent>+<variant>` (the campaign's layout) is in that group;
 - with at least two tasks: aggregate scores per column with rliable (IQM of returns / 1000 with
-  95 % stratified-bootstrap confidence intervals; agents need runs on every task, the first
-  min-over-tasks seeds are used) and performance profiles (`profiles_<column>.png`). Every
-  bootstrap is seeded: the same ledger gives the same report.
+  95 % stratified-bootstrap confidence intervals; agents need runs on every task, the seeds
+  counted as in the table, the first min-over-tasks of them) and performance profiles
+  (`profiles_<column>.png`). Every bootstrap is seeded, each agent's on its own: the same ledger
+  gives the same report, and adding an agent leaves the others' intervals as they were.
 
 Evaluations with a non-finite return are left out of a run's curve (the run then reached its last
 finite evaluation). One seed has no standard error and no confidence interval: shown as `-`.
@@ -81,9 +87,11 @@ class RunRecord:
         return max(self.evals, default=0.0)
 
     def at(self, step: float) -> float | None:
-        """The evaluation at `step` (within one policy step below it), or None."""
-        hits = [s for s in self.evals if step - self.action_repeat < s <= step]
-        return self.evals[max(hits)] if hits else None
+        """The evaluation at `step`, or None: the nearest within one policy step either side (a
+        periodic evaluation fires at the first policy step at or past a multiple of its cadence;
+        a budget that is not a multiple of the action repeat ends just short of it)."""
+        hits = [s for s in self.evals if abs(s - step) < self.action_repeat]
+        return self.evals[min(hits, key=lambda s: (abs(s - step), -s))] if hits else None
 
     def meant_to_reach(self, step: int) -> bool:
         """Whether the run's budget reaches `step` (within one policy step; True when unknown)."""
@@ -113,6 +121,7 @@ def scan(root: Path) -> list[RunRecord]:
     from omegaconf import OmegaConf
 
     from s2r_lightning import ledger
+    from s2r_lightning.budget import config_action_repeat
 
     runs = []
     for config in sorted(root.rglob("config.yaml")):
@@ -120,7 +129,7 @@ def scan(root: Path) -> list[RunRecord]:
         if not (d / "metrics.csv").is_file() or (d / ledger.RUN_JSON).is_file() or "abandoned_start" in d.parts:
             continue  # not a run directory (a ledger entry keeps its run's config.yaml too)
         cfg = OmegaConf.load(config)
-        repeat = cfg.task.get("action_repeat") or 1
+        repeat = config_action_repeat(cfg.task)
         agent = str(cfg.agent.name)
         # a folder named <agent>+<variant> above the run (the campaign's layout) is its group
         label = next((part for part in reversed(d.relative_to(root).parts) if part.startswith(agent + "+")), agent)
@@ -194,6 +203,19 @@ def config_differences(runs: list[RunRecord]) -> list[str]:
     return lines
 
 
+def unchecked_configs(runs: list[RunRecord]) -> list[str]:
+    """Per group, the counted seeds whose run recorded no config (transcribed, or from before the
+    ledger kept it): config_differences cannot compare them. `task / agent / setting: s1 (source,
+    date), ...`; [] when every counted run has its config."""
+    lines = []
+    for group in sorted({r.group for r in runs}):
+        blind = [r for r in one_per_seed([r for r in runs if r.group == group]) if r.settings is None]
+        if blind:
+            lines.append(" / ".join(group) + ": " + ", ".join(
+                f"s{r.seed} ({r.source}{', ' + r.date if r.date else ''})" for r in blind))
+    return lines
+
+
 def one_per_seed(members: list[RunRecord], among: list[RunRecord] | None = None) -> list[RunRecord]:
     """One run per seed: where a seed has runs in several precisions, the group's most common
     precision wins (then the newest date), so every seed counts once. `among`: choose from these
@@ -207,6 +229,11 @@ def one_per_seed(members: list[RunRecord], among: list[RunRecord] | None = None)
         if cur is None or (counts[r.precision], r.date) > (counts[cur.precision], cur.date):
             best[r.seed] = r
     return [best[s] for s in sorted(best)]
+
+
+#: the fewest seeds the table shows an IQM for: below 4, trim_mean(0.25) trims nothing (the IQM is
+#: the mean) and the 95 % percentile interval of the bootstrap is the seeds' range
+MIN_IQM_SEEDS = 4
 
 
 def iqm_ci(values: list[float], reps: int = 2000, seed: int = 0) -> tuple[float, float | None, float | None]:
@@ -299,7 +326,8 @@ def summarise(runs: list[RunRecord], columns: list[int], reps: int = 2000) -> di
                                    "by_precision": by_precision(group_runs, c)}
             if vals:
                 col["mean"], col["se"] = mean_se(list(vals.values()))
-                col["iqm"], col["iqm_lo"], col["iqm_hi"] = iqm_ci(list(vals.values()), reps=reps)
+                col["iqm"], col["iqm_lo"], col["iqm_hi"] = (
+                    iqm_ci(list(vals.values()), reps=reps) if len(vals) >= MIN_IQM_SEEDS else (None, None, None))
             p = pub.get(str(c), {}).get(task, {}).get(agent.split("+")[0]) if setting == "default" and "+" not in agent else None
             col["published"] = p
             entry["columns"][str(c)] = col
@@ -325,6 +353,12 @@ def partner_values(base: dict[str, Any], col: dict[str, Any]) -> dict[int, float
     return {s: base["by_precision"].get(s, {}).get(col["precision"].get(s, ""), v) for s, v in base["values"].items()}
 
 
+def partner_precision(base: dict[str, Any], col: dict[str, Any], seed: int) -> str:
+    """The precision of the base's run that partner_values pairs with `col`'s run of `seed`."""
+    own = col["precision"].get(seed, "")
+    return own if own in base["by_precision"].get(seed, {}) else base["precision"][seed]
+
+
 PRECISION_MARK = {"32-true": "f", "bf16-mixed": "b"}
 
 
@@ -335,14 +369,18 @@ def _pm(mean: float, se: float | None, n: int, sign: bool = False) -> str:
 
 
 def _iqm_cell(col: dict[str, Any]) -> str:
-    """'IQM [lo, hi]'; one seed has no interval: 'IQM [-]'."""
-    if col["iqm_lo"] is None:
-        return f"{col['iqm']:.0f} [-]"
+    """'IQM [lo, hi]'; fewer than MIN_IQM_SEEDS seeds: '- (n < 4)'."""
+    if col["iqm"] is None:
+        return f"- (n < {MIN_IQM_SEEDS})"
     return f"{col['iqm']:.0f} [{col['iqm_lo']:.0f}, {col['iqm_hi']:.0f}]"
 
 
+def _mark(precision: str) -> str:
+    return PRECISION_MARK.get(precision, "?")
+
+
 def _seed_cell(col: dict[str, Any]) -> str:
-    return ", ".join(f"{v:.0f}{PRECISION_MARK.get(col['precision'][s], '?')}" for s, v in sorted(col["values"].items()))
+    return ", ".join(f"{v:.0f}{_mark(col['precision'][s])}" for s, v in sorted(col["values"].items()))
 
 
 def table_lines(summary: dict[str, Any], columns: list[int], short: str = "not_reached") -> list[str]:
@@ -378,32 +416,40 @@ def table_lines(summary: dict[str, Any], columns: list[int], short: str = "not_r
     return lines
 
 
-def variant_lines(summary: dict[str, Any], columns: list[int]) -> list[str]:
-    """Per variant group (`agent+variant`) with runs of its base agent on the same seeds: at each
-    column the per-seed values of both and the paired difference (variant minus base: mean ± s.e.
-    of the per-seed differences, seeds where the variant is ahead). [] when there is none."""
+def pair_lines(summary: dict[str, Any], columns: list[int], against: str) -> list[str]:
+    """Every paired figure with its pairs: per group and column, each seed's value and its
+    partner's (precision marked: f = 32-true, b = bf16-mixed), and the difference (mean ± s.e. of
+    the per-seed differences, seeds ahead). `against`: "rad" (every agent against RAD of its task
+    and setting) or "base" (a variant `agent+variant` against its own agent). [] when none."""
     rows = []
     for e in summary.values():
-        base = summary.get(own_agent_key(e))
+        base = summary.get(f"{e['task']}/rad/{e['setting']}" if against == "rad" else own_agent_key(e))
         for c in columns:
             col = e["columns"][str(c)]
-            d = col.get("vs_base")
+            d = col.get("vs_rad" if against == "rad" else "vs_base")
             if base is None or not d:
                 continue
-            partner = partner_values(base["columns"][str(c)], col)
-            per = ", ".join(f"s{s}: {col['values'][s]:.0f} vs {partner[s]:.0f}" for s in d["seeds"])
+            bcol = base["columns"][str(c)]
+            partner = partner_values(bcol, col)
+            per = ", ".join(f"s{s}: {col['values'][s]:.0f}{_mark(col['precision'][s])} vs "
+                            f"{partner[s]:.0f}{_mark(partner_precision(bcol, col, s))}" for s in d["seeds"])
             rows.append(f"| {e['task']} | {e['agent']} | {base['agent']} | {e['setting']} | {c // 1000}k | {per} | "
                         f"{_pm(d['mean'], d['se'], d['n'], sign=True)} ({d['ahead']} of {d['n']}) |")
     if not rows:
         return []
-    return ["| task | variant | against | setting | env steps | per seed: variant vs against | variant minus against, paired (seeds ahead) |",
+    return ["| task | agent | against | setting | env steps | per seed: agent vs against | agent minus against, paired (seeds ahead) |",
             "|---|---|---|---|---|---|---|", *rows]
+
+
+def variant_lines(summary: dict[str, Any], columns: list[int]) -> list[str]:
+    """The variant A/Bs: pair_lines against each variant's own agent."""
+    return pair_lines(summary, columns, against="base")
 
 
 def summary_lines(summary: dict[str, Any], column: int) -> list[str]:
     """A short table for the README: mean ± s.e. (n) at one column and the paired gap to RAD."""
     k = column // 1000
-    lines = [f"| task | agent | setting | {k}k env steps: mean ± s.e. (seeds) | minus RAD, paired by seed (seeds ahead; RAD's run in the agent's precision) |",
+    lines = [f"| task | agent | setting | {k}k env steps: mean ± s.e. (seeds) | minus RAD, paired by seed (seeds ahead; RAD's run in the agent's precision where it has one) |",
              "|---|---|---|---|---|"]
     for e in summary.values():
         col = e["columns"][str(column)]
@@ -413,6 +459,8 @@ def summary_lines(summary: dict[str, Any], column: int) -> list[str]:
         agent = e["agent"] + (" (RAD's own code)" if e["sources"] == ["reference_implementation"] else "")
         lines.append(f"| {e['task']} | {agent} | {e['setting']} | {_pm(col['mean'], col['se'], col['n'])} ({col['n']}) | "
                      + (f"{_pm(d['mean'], d['se'], d['n'], sign=True)} ({d['ahead']} of {d['n']})" if d else "-") + " |")
+    lines += ["", "s.e.: the sample standard deviation (n - 1) over the square root of n; every pair behind the "
+              "paired column (both values, their precisions) is listed with the full tables."]
     short = [s for e in summary.values() for s in e["columns"][str(column)]["short_of_budget"]]
     if short:
         lines += ["", f"Not in these figures, stopped short of their budget: {'; '.join(short)}."]
@@ -632,7 +680,11 @@ def performance_profiles(scores: dict[str, Any], thresholds: Any, reps: int = 20
 
 
 def aggregate(runs: list[RunRecord], columns: list[int], out: Path, reps: int = 2000) -> dict[str, Any]:
-    """rliable IQM (95 % stratified-bootstrap CI) per agent and column; performance profiles."""
+    """rliable IQM (95 % stratified-bootstrap CI) per agent and column; performance profiles.
+
+    `runs`: every run; per task and column each seed counts once, chosen as the table chooses
+    (one_per_seed among the runs that reached the column). Each agent's bootstrap is seeded on its
+    own, so one agent's intervals do not depend on which other agents are in the ledger."""
     import numpy as np
     from rliable import metrics, plot_utils
 
@@ -644,8 +696,11 @@ def aggregate(runs: list[RunRecord], columns: list[int], out: Path, reps: int = 
     for c in columns:
         scores: dict[str, Any] = {}
         for agent in sorted({r.agent for r in runs}):
-            per_task = [[v for r in runs if r.agent == agent and r.task == t and r.setting == "default"
-                         and (v := r.at(c)) is not None] for t in tasks]
+            per_task = []
+            for t in tasks:
+                members = [r for r in runs if r.agent == agent and r.task == t and r.setting == "default"]
+                chosen = one_per_seed(members, among=[r for r in members if r.at(c) is not None])
+                per_task.append([v for r in chosen if (v := r.at(c)) is not None])
             n = min(len(v) for v in per_task)
             if n == 0:
                 continue  # an agent without runs on every task at this column is left out
@@ -653,7 +708,10 @@ def aggregate(runs: list[RunRecord], columns: list[int], out: Path, reps: int = 
         if not scores:
             continue
         iqm = lambda x: np.array([metrics.aggregate_iqm(x)])  # noqa: E731
-        point, ci = seeded_interval_estimates(scores, iqm, reps=reps)
+        point, ci = {}, {}
+        for a, s in scores.items():  # one seeded bootstrap per agent
+            p_a, ci_a = seeded_interval_estimates({a: s}, iqm, reps=reps)
+            point[a], ci[a] = p_a[a], ci_a[a]
         result["columns"][str(c)] = {
             a: {"iqm": float(point[a][0]), "ci95": [float(ci[a][0][0]), float(ci[a][1][0])], "runs_per_task": int(s.shape[0])}
             for a, s in scores.items()
@@ -664,7 +722,10 @@ def aggregate(runs: list[RunRecord], columns: list[int], out: Path, reps: int = 
         import matplotlib.pyplot as plt
 
         thresholds = np.linspace(0.0, 1.0, 41)
-        dist, dist_ci = performance_profiles(scores, thresholds, reps=reps)
+        dist, dist_ci = {}, {}
+        for a, s in scores.items():
+            d_a, ci_a = performance_profiles({a: s}, thresholds, reps=reps)
+            dist[a], dist_ci[a] = d_a[a], ci_a[a]
         fig, ax = plt.subplots(figsize=(6, 4))
         plot_utils.plot_performance_profiles(dist, thresholds, performance_profile_cis=dist_ci,
                                              colors=dict(zip(scores, [f"C{i}" for i in range(len(scores))], strict=True)),
@@ -688,16 +749,24 @@ def episodes_text(runs: list[RunRecord]) -> str:
     return text + (" where recorded" if None in counts else "")
 
 
+#: what the tables' statistics are, said once above each generated table
+STATS_TEXT = (
+    "mean ± s.e. over seeds (s.e. = the sample standard deviation, n - 1, over the square root of n; n seeds); "
+    "per seed: f = 32-true, b = bf16-mixed; IQM: rliable's interquartile mean over seeds (scipy's trim_mean "
+    f"at 0.25: floor(n/4) seeds cut at each end) with a 95 % percentile-bootstrap CI, from {MIN_IQM_SEEDS} seeds "
+    "(with fewer it trims nothing and its interval is the seeds' range); paired: the agent minus RAD over the "
+    "seeds both have (RAD's run in the agent's precision where it has one), mean ± s.e. of the differences "
+    "(seeds where the agent is ahead), each pair listed below the tables."
+)
+
+
 def docs_lines(root: Path, runs: list[RunRecord], summary: dict[str, Any], columns: list[int], pngs: list[Path],
                docs: Path) -> list[str]:
     """The generated block of the docs: one table per column, the curves and the runs."""
     import os
 
     lines = [f"Generated by `make results` (the report over the ledger `{root}`, {len(runs)} runs). Deterministic "
-             f"evaluation return, {episodes_text(runs)}; per seed: f = 32-true, b = bf16-mixed; IQM: "
-             "interquartile mean over seeds with a 95 % percentile-bootstrap CI (rliable); paired: the agent "
-             "minus RAD over the seeds both have (RAD's run in the agent's precision where it has one), mean ± s.e. "
-             "of the differences (seeds where the agent is ahead). "
+             f"evaluation return, {episodes_text(runs)}; {STATS_TEXT} "
              f"Published: the S2R paper's Table 1 (mean ± std, 10 seeds). {published()['step_unit']}", ""]
     for c in columns:
         lines += [f"**At {c // 1000}k env steps**", "", *table_lines(summary, [c], short="short_of_budget"), ""]
@@ -706,6 +775,15 @@ def docs_lines(root: Path, runs: list[RunRecord], summary: dict[str, Any], colum
     if mixed:
         lines += ["", "**Groups whose seeds ran different configurations** (each run's config.yaml in the ledger; "
                   "their figures above pool these)", "", *mixed]
+    blind = unchecked_configs(runs)
+    if blind:
+        lines += ["", "Seeds without a recorded configuration, so not checked against the other seeds of their "
+                  "group (the code of a transcribed or older run may differ in ways no file records): "
+                  + "; ".join(blind) + "."]
+    vs_rad = pair_lines(summary, columns, against="rad")
+    if vs_rad:
+        lines += ["", "**Against RAD, paired by seed** (the pairs behind the tables' paired column; f = 32-true, "
+                  "b = bf16-mixed: RAD's run in the agent's precision where it has one)", "", *vs_rad]
     variants = variant_lines(summary, columns)
     if variants:
         lines += ["", "**Variants against their own agent** (the same seeds, each pair in one precision where "
@@ -734,10 +812,10 @@ def report(root: Path, out: Path, columns: list[int], reps: int = 2000, docs: Pa
     # curves and aggregates count each seed once, as the table does
     counted = [r for g in sorted({r.group for r in runs}) for r in one_per_seed([x for x in runs if x.group == g])]
     pngs = write_curves(counted, out, columns)
-    agg = aggregate(counted, columns, out, reps=reps)
+    agg = aggregate(runs, columns, out, reps=reps)
     lines = [f"# Report: {len(runs)} runs under {root}", "",
-             f"Deterministic evaluation return ({episodes_text(runs)}); ours: mean ± s.e. over "
-             "seeds (n seeds); published: the S2R paper's Table 1, mean ± std over 10 seeds.", "",
+             f"Deterministic evaluation return ({episodes_text(runs)}); {STATS_TEXT} "
+             "Published: the S2R paper's Table 1, mean ± std over 10 seeds.", "",
              f"Step unit of the published columns: {published()['step_unit']}", "",
              *table_lines(summary, columns), ""]  # fmt: skip
     if agg["columns"]:
@@ -754,6 +832,14 @@ def report(root: Path, out: Path, columns: list[int], reps: int = 2000, docs: Pa
     if mixed:
         lines += ["## Groups whose seeds ran different configurations", "", "From each run's config.yaml; the "
                   "tables above pool these seeds.", "", *mixed, ""]
+    blind = unchecked_configs(runs)
+    if blind:
+        lines += ["Seeds without a recorded configuration, so not checked against the other seeds of their group: "
+                  + "; ".join(blind) + ".", ""]
+    vs_rad = pair_lines(summary, columns, against="rad")
+    if vs_rad:
+        lines += ["## Against RAD, paired by seed", "", "The pairs behind the paired column; RAD's run in the "
+                  "agent's precision where it has one.", "", *vs_rad, ""]
     variants = variant_lines(summary, columns)
     if variants:
         lines += ["## Variants against their own agent", "", "Paired by seed, each pair in one precision where both "

@@ -163,13 +163,15 @@ def _decoded_clip(path: str, size: int) -> np.ndarray:
     return _read_only(np.stack(frames))
 
 
-def _list_media(source_dir: str, extensions: tuple[str, ...], what: str) -> list[str]:
-    """Sorted media files of `source_dir`; ValueError naming the config key if there are none."""
-    names = sorted(os.listdir(source_dir)) if os.path.isdir(source_dir) else []
-    paths = [os.path.join(source_dir, n) for n in names if n.lower().endswith(extensions)]
+def _list_media(source_dir: str, extensions: tuple[str, ...], what: str, key: str = _SPEC_KEY + ".source_dir") -> list[str]:
+    """Sorted media files of `source_dir` (`~` expanded, as the config check expands it);
+    ValueError naming the config key `key` if there are none."""
+    folder = os.path.expanduser(source_dir)
+    names = sorted(os.listdir(folder)) if os.path.isdir(folder) else []
+    paths = [os.path.join(folder, n) for n in names if n.lower().endswith(extensions)]
     if not paths:
         raise ValueError(
-            f"{_SPEC_KEY}.source_dir={source_dir!r} must be a directory containing {what} "
+            f"{key}={source_dir!r} is invalid; allowed: a directory containing {what} "
             f"({'/'.join(e[1:] for e in extensions)} files)"
         )
     return paths
@@ -267,7 +269,7 @@ def verify_sources(spec: BackgroundSpec, key: str = _SPEC_KEY + ".source_dir") -
     if spec.source_dir is None:
         return 0
     if spec.kind == "image":
-        paths = _list_media(spec.source_dir, IMAGE_EXTENSIONS, "images")
+        paths = _list_media(spec.source_dir, IMAGE_EXTENSIONS, "images", key)
         for path in paths:
             try:
                 image = iio.imread(path)
@@ -277,7 +279,7 @@ def verify_sources(spec: BackgroundSpec, key: str = _SPEC_KEY + ".source_dir") -
             if image.ndim not in (2, 3) or min(image.shape[:2]) < 1:
                 raise ValueError(f"{key}: image {path!r} has shape {image.shape}; allowed: a 2-D gray or RGB(A) image")
         return len(paths)
-    paths = _list_media(spec.source_dir, VIDEO_EXTENSIONS, "videos")
+    paths = _list_media(spec.source_dir, VIDEO_EXTENSIONS, "videos", key)
     for path in paths:
         plugin = None if path.lower().endswith(".gif") else "FFMPEG"
         try:

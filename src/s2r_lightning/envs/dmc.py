@@ -318,6 +318,13 @@ def make_env(
     )
     if camera_id >= env.physics.model.ncam:
         raise ValueError(f"env.camera_id={camera_id} is invalid for {domain}; allowed: null or 0..{env.physics.model.ncam - 1}")
+    buffer = env.physics.model.vis.global_  # offscreen rendering cannot exceed the model's framebuffer
+    largest = int(min(buffer.offwidth, buffer.offheight))
+    if from_pixels and image_size > largest:
+        raise ValueError(
+            f"image_size={image_size} (agent.image_size, else env.image_size) is invalid for {domain}: MuJoCo's "
+            f"offscreen framebuffer is {buffer.offwidth}x{buffer.offheight}; allowed: an integer in 16..{largest}"
+        )
     config = {
         "from_pixels": bool(from_pixels),
         "image_size": int(image_size),

@@ -27,7 +27,7 @@ import torch.nn.functional as F
 from omegaconf import MISSING, DictConfig
 from torch import nn
 
-from s2r_lightning.checks import boolean, check, get
+from s2r_lightning.checks import boolean, check, get, int_at_least
 from s2r_lightning.errors import ConfigError
 from s2r_lightning.losses.base import AuxBatch, AuxLoss
 from s2r_lightning.losses.registry import register
@@ -132,6 +132,8 @@ class CURLLoss(AuxLoss):
         if get(cfg, "agent.augment") == "identity":
             raise ConfigError("agent.augment='identity' is invalid with agent.aux.name='curl': anchor and positive would be identical; allowed: crop, translate, shift")
         check(cfg, "agent.aux.encoder_double_step", boolean, "true or false")
+        # the other samples of a batch are each anchor's negatives: one sample has none
+        check(cfg, "agent.batch_size", int_at_least(2), "an integer >= 2 with agent.aux.name='curl' (the negatives are the batch)")
 
     def forward(  # type: ignore[override]
         self, batch: AuxBatch, encoder: nn.Module, target_encoder: nn.Module

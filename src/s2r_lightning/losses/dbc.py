@@ -180,6 +180,9 @@ class DBCLoss(AuxLoss):
         check(cfg, a + "transition", choice("probabilistic", "deterministic"), "probabilistic, deterministic")
         check(cfg, a + "hidden_dim", int_at_least(1), "an integer >= 1")
         check(cfg, a + "decoder_weight_decay", lambda v: num(v) and v >= 0, "a finite float >= 0")
+        # DBC's gamma is the RL one, and its bisimulation metric needs a gamma-contraction
+        check(cfg, "agent.discount", lambda v: num(v) and 0 <= v < 1,
+              "a float >= 0 and < 1 with agent.aux.name='dbc' (the bisimulation metric needs gamma < 1)")
         n_step = get(cfg, "replay.n_step")
         if n_step != 1:  # the bisimulation metric and the transition model are one-step quantities
             raise ConfigError(f"replay.n_step={n_step} is invalid with agent.aux.name='dbc'; allowed: 1")

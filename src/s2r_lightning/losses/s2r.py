@@ -237,8 +237,8 @@ class MCEBLoss(AuxLoss):
     def check_config(cls, cfg: DictConfig) -> None:
         a = "agent.aux."
         n = check(cfg, a + "n_views", lambda v: is_int(v) and 1 <= v <= 4, "an integer in 1..4")
-        if get(cfg, "agent.augment") == "identity":
-            raise ConfigError("agent.augment='identity' is invalid with agent.aux.name='s2r': every view would be identical; allowed: crop, translate, shift")
+        if n > 1 and get(cfg, "agent.augment") == "identity":  # one view (ceb) needs no augmentation
+            raise ConfigError(f"agent.augment='identity' is invalid with agent.aux.name='s2r' and {n} views: every view would be identical; allowed: crop, translate, shift")
         n_step = get(cfg, "replay.n_step")
         if n_step != 1:  # Eq. 14 predicts the one-step next latent and reward from (z_j, a)
             raise ConfigError(f"replay.n_step={n_step} is invalid with agent.aux.name='s2r'; allowed: 1")
