@@ -90,7 +90,7 @@ results: $(STAMP) ## the learning tables and curves in docs/benchmarks.md and RE
 	@echo "wrote docs/results/ and the results blocks of docs/benchmarks.md and README.md"
 
 export: $(STAMP) ## a trained agent for acting (networks + config, no replay): make export CKPT=run_dir/checkpoints/last.ckpt OUT=policy.pt
-	@test -n "$(CKPT)" -a -n "$(OUT)" || { echo "error: CKPT and OUT are required: make export CKPT=<run_dir>/checkpoints/last.ckpt OUT=policy.pt"; exit 2; }
+	@test -n "$(CKPT)" -a -n "$(OUT)" || { echo "error: CKPT and OUT are required; allowed: make export CKPT=<run_dir>/checkpoints/last.ckpt OUT=policy.pt" >&2; exit 2; }
 	$(PY) -m s2r_lightning.export "$(CKPT)" --out "$(OUT)" $(ARGS)
 
 campaign: $(STAMP) ## the benchmark campaign: train benchmarks/campaign_plan.yaml's jobs into the ledger (resumable) [ARGS=--jobs 2 --commit]
@@ -98,8 +98,9 @@ campaign: $(STAMP) ## the benchmark campaign: train benchmarks/campaign_plan.yam
 
 EPISODES ?= 10
 eval: $(STAMP) ## evaluate a checkpoint: make eval CKPT=run_dir/checkpoints/last.ckpt [EPISODES=10 SETTING=image VIDEO=1]
-	@test -n "$(CKPT)" || { echo "error: CKPT is required: make eval CKPT=<run_dir>/checkpoints/last.ckpt"; exit 2; }
-	$(PY) -m s2r_lightning.evaluate "$(CKPT)" --episodes $(EPISODES) $(if $(filter command line,$(origin SETTING)),--setting $(SETTING)) $(if $(filter 1 true yes,$(VIDEO)),--video) $(ARGS)
+	@test -n "$(CKPT)" || { echo "error: CKPT is required; allowed: make eval CKPT=<run_dir>/checkpoints/last.ckpt" >&2; exit 2; }
+	@case "$(VIDEO)" in ""|0|1|true|false|yes|no) ;; *) echo "error: VIDEO='$(VIDEO)' is invalid; allowed: 1, true or yes (an mp4), 0, false, no or unset (none)" >&2; exit 2;; esac
+	$(PY) -m s2r_lightning.evaluate "$(CKPT)" --episodes $(EPISODES) $(if $(filter command line environment,$(origin SETTING)),--setting $(SETTING)) $(if $(filter 1 true yes,$(VIDEO)),--video) $(ARGS)
 
 # Test processes (pytest-xdist): one per core this shell may use (nproc follows the CPU affinity);
 # TEST_WORKERS=0 runs the tests in this process, one after another. Each worker gives torch

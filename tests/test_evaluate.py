@@ -88,3 +88,84 @@ def test_evaluation_on_the_training_backgrounds_is_said(tmp_path: Path) -> None:
     assert note is not None and "not held-out" in note and "eval_source_dir" in note
     held_out = [*own, f"setting.background.eval_source_dir={tmp_path / 'val'}"]
     assert build.eval_on_train_backgrounds(compose_cfg(held_out)) is None
+
+
+def test_a_second_video_takes_a_new_name_and_a_named_file_is_never_replaced(trained: Path, tmp_path: Path) -> None:
+    from s2r_lightning.evaluate import main
+
+    ckpt = str(trained / "checkpoints" / "last.ckpt")
+    first = main([ckpt, "--episodes", "1", "--video", "--upscale", "1", "--out", str(tmp_path)])
+    second = main([ckpt, "--episodes", "1", "--video", "--upscale", "1", "--out", str(tmp_path)])
+    assert Path(first["video"]).name == "evaluate_last_default.mp4"
+    assert Path(second["video"]).name == "evaluate_last_default_2.mp4" and Path(first["video"]).is_file()
+    named = tmp_path / "clip.mp4"
+    assert main([ckpt, "--episodes", "1", "--video", "--out", str(named)])["video"] == str(named)
+    before = named.read_bytes()
+    with pytest.raises(SystemExit) as ex:
+        main([ckpt, "--episodes", "1", "--video", "--out", str(named)])
+    assert ex.value.code == 2 and named.read_bytes() == before
+
+
+def test_the_agent_acts_in_the_precision_it_trained_in() -> None:
+    from s2r_lightning.build import checkpoint_precision
+
+    assert checkpoint_precision({"module_shapes": {"precision": "bf16-mixed"}}) == "bf16-mixed"
+    # older checkpoints: the configured precision, where it is not `auto` (unknown then: fp32)
+    assert checkpoint_precision({"module_shapes": {}, "run_config": {"trainer": {"precision": "bf16-mixed"}}}) == "bf16-mixed"
+    assert checkpoint_precision({"module_shapes": {}, "run_config": {"trainer": {"precision": "auto"}}}) == "32-true"
+
+
+@pytest.mark.parametrize("case", ["export", "older_config", "older_networks"])
+def test_what_is_not_this_versions_checkpoint_is_one_line(trained: Path, tmp_path: Path, case: str,
+                                                          capsys: pytest.CaptureFixture[str]) -> None:
+    from s2r_lightning.evaluate import main
+    from s2r_lightning.policy import export_dict
+
+    path = tmp_path / "x.ckpt"
+    ckpt = torch.load(trained / "checkpoints" / "last.ckpt", weights_only=False, map_location="cpu")
+    if case == "export":
+        torch.save(export_dict(build.load_module(trained / "checkpoints" / "last.ckpt")), path)
+        needle = "is an exported policy, not a training checkpoint; allowed:"
+    elif case == "older_config":
+        del ckpt["run_config"]["agent"]["feature_tanh"]  # a key this version reads
+        torch.save(ckpt, path)
+        needle = "its stored config has no agent.feature_tanh (written by an older version"
+    else:
+        ckpt["state_dict"]["critic.encoder.head.ln.weight"] = torch.ones(3)  # a shape of another version
+        torch.save(ckpt, path)
+        needle = "its parameters do not fit this version's networks"
+    with pytest.raises(SystemExit) as ex:
+        main([str(path), "--episodes", "1"])
+    err = capsys.readouterr().err
+    assert ex.value.code == 2 and needle in err and err.count("\n") == 1, err
+
+
+@pytest.mark.parametrize(("args", "needle"), [
+    (["--episodes", "0"], "error: --episodes=0 is invalid; allowed: an integer >= 1"),
+    (["--episodes", "abc"], "error: argument --episodes: invalid int value: 'abc'; allowed: see"),
+    (["--setting", "fog"], "error: argument --setting: invalid choice: 'fog'"),
+    (["--out", "somewhere"], "error: --out is the video's place and there is no --video"),
+])
+def test_bad_arguments_are_one_line(tmp_path: Path, args: list[str], needle: str, capsys: pytest.CaptureFixture[str]) -> None:
+    from s2r_lightning.evaluate import main
+
+    ckpt = tmp_path / "last.ckpt"
+    torch.save({"counters": {}, "run_config": {}, "state_dict": {}}, ckpt)
+    with pytest.raises(SystemExit) as ex:
+        main([str(ckpt), *args])
+    err = capsys.readouterr().err
+    assert ex.value.code == 2 and err.startswith(needle) and err.count("\n") == 1, err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["last.ckpt"]
+
+
+def test_a_state_agents_video_is_rendered_by_its_env(tmp_path: Path) -> None:
+    from s2r_lightning.evaluate import main
+
+    run_dir = tmp_path / "state"
+    train(compose_cfg([*TINY, "agent=state_sac", "task=cartpole_swingup", f"run_dir={run_dir}", "eval.video=false"]))
+    result = main([str(run_dir / "checkpoints" / "last.ckpt"), "--episodes", "1", "--video", "--upscale", "1"])
+    import imageio.v3 as iio
+
+    video = Path(result["video"])
+    assert video.parent == run_dir / "videos"
+    assert iio.imread(video, index=0).shape == (32, 32, 3)  # env.image_size

@@ -572,7 +572,7 @@ def test_compare_refuses_what_is_not_a_run_dir_in_one_line(tmp_path: Path, capsy
     (damaged / "checkpoints" / "last.ckpt").write_bytes(b"not a checkpoint")
     for args, needle in (([str(tmp_path / "nope"), str(half)], "has no metrics.csv"),
                          ([str(half), str(half)], "has no checkpoints/last.ckpt"),
-                         ([str(damaged), str(damaged)], "cannot read the runs to compare"),
+                         ([str(damaged), str(damaged)], "checkpoints/last.ckpt is not a checkpoint of s2r-lightning"),
                          ([str(half)], "usage:")):
         with pytest.raises(SystemExit) as exit_:
             main(args)

@@ -18,6 +18,7 @@ from s2r_lightning.callbacks import BetaSchedule, ExponentialSchedule, TargetEMA
 from s2r_lightning.counters import Counters
 from s2r_lightning.data.collector import Collector
 from s2r_lightning.data.replay import FrameReplayBuffer
+from s2r_lightning.errors import ConfigError
 from s2r_lightning.hyper import SACHyper
 from s2r_lightning.losses import registry
 from s2r_lightning.losses.base import AuxLoss, beta_views
@@ -57,11 +58,13 @@ def eval_on_train_backgrounds(cfg: DictConfig) -> str | None:
             "eval_source_dir=null): not held-out backgrounds; set setting.background.eval_source_dir to hold some out")
 
 
-def verify_backgrounds(cfg: DictConfig) -> None:
-    """Decode every file of the train and eval background sources (ValueError naming a bad one)."""
+def verify_backgrounds(cfg: DictConfig, splits: tuple[str, ...] = ("train", "eval")) -> None:
+    """Decode every file of the background sources of `splits` (ValueError naming a bad one):
+    training checks both, acting after training only the eval split it plays on."""
     from s2r_lightning.envs import verify_sources
 
-    for split, key in (("train", "setting.background.source_dir"), ("eval", "setting.background.eval_source_dir")):
+    keys = {"train": "setting.background.source_dir", "eval": "setting.background.eval_source_dir"}
+    for split, key in ((s, keys[s]) for s in splits):
         spec = background_spec(cfg, split)
         if spec is not None:
             same = split == "eval" and cfg.setting.background.eval_source_dir is None
@@ -147,17 +150,50 @@ def module(cfg: DictConfig, *, obs_shape: tuple[int, ...], action_dim: int, **ov
 def load_module(checkpoint_path: str | Path, map_location: Any = "cpu", **overrides: Any) -> SACModule:
     """The agent saved in `checkpoint_path`, rebuilt from the run config stored in it (networks,
     temperature, aux loss, counters; no optimiser, env or buffer). `overrides` are SACModule
-    keyword arguments (e.g. precision="bf16-mixed")."""
+    keyword arguments. By default it acts in the precision it trained in (its own evaluations'
+    numerics) and eagerly (compiling would need a C++ compiler on the acting machine).
+
+    ConfigError (one line) for what is not this version's training checkpoint: an export, one
+    from before the module's shapes were saved, one whose config or parameters do not fit."""
+    from omegaconf.errors import ConfigAttributeError, ConfigKeyError
+
     ckpt = torch.load(checkpoint_path, map_location=map_location, weights_only=False, mmap=True)
+    where = f"CKPT={str(checkpoint_path)!r}"
+    if isinstance(ckpt, dict) and ckpt.get("format") is not None:
+        raise ConfigError(f"{where} is an exported policy, not a training checkpoint; allowed: a checkpoint "
+                          "under a run's checkpoints/ (s2r_lightning.load_policy reads exports)")
     if not isinstance(ckpt, dict) or "run_config" not in ckpt or "module_shapes" not in ckpt:
-        raise ValueError(f"not a checkpoint of this project (or one from before module_shapes): {checkpoint_path}")
+        raise ConfigError(f"{where} is not a checkpoint of this project (or one from before module_shapes); "
+                          "allowed: a checkpoint under a run's checkpoints/")
     cfg = OmegaConf.create(ckpt["run_config"])
     shapes = ckpt["module_shapes"]
-    agent = module(cfg, obs_shape=tuple(shapes["obs_shape"]), action_dim=int(shapes["action_dim"]), **overrides)
-    agent.load_state_dict(ckpt["state_dict"])
+    overrides.setdefault("precision", checkpoint_precision(ckpt))
+    overrides.setdefault("compile_mode", "off")
+    try:
+        agent = module(cfg, obs_shape=tuple(shapes["obs_shape"]), action_dim=int(shapes["action_dim"]), **overrides)
+    except (ConfigAttributeError, ConfigKeyError) as err:  # a key this version reads, the stored config lacks
+        key = getattr(err, "full_key", None) or str(err).splitlines()[0]
+        raise ConfigError(f"{where}: its stored config has no {key} (written by an older version of "
+                          "s2r-lightning); allowed: a checkpoint of this version") from None
+    try:
+        agent.load_state_dict(ckpt["state_dict"])
+    except RuntimeError as err:  # strict loading: names or shapes this version's networks lack
+        first = str(err).strip().splitlines()[0]
+        raise ConfigError(f"{where}: its parameters do not fit this version's networks ({first}); "
+                          "allowed: a checkpoint of this version") from None
     agent.on_load_checkpoint(ckpt)
     agent.run_config = ckpt["run_config"]
     return agent
+
+
+def checkpoint_precision(ckpt: dict[str, Any]) -> str:
+    """The precision a checkpoint's module trained in: saved with its shapes, else (older
+    checkpoints) its config's trainer.precision where that is not `auto`, else 32-true."""
+    saved = ckpt.get("module_shapes", {}).get("precision")
+    if saved:
+        return str(saved)
+    configured = str((ckpt.get("run_config") or {}).get("trainer", {}).get("precision", "32-true"))
+    return configured if configured in ("32-true", "bf16-mixed") else "32-true"
 
 
 def target_ema(cfg: DictConfig) -> TargetEMA:

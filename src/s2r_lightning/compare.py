@@ -49,11 +49,15 @@ def first_difference(a: str | Path, b: str | Path) -> str | None:
 
 def run_dir_problem(run_dir: str | Path) -> str | None:
     """Why `run_dir` cannot be compared (one line), or None: it needs its metrics.csv and a
-    checkpoints/last.ckpt."""
+    checkpoints/last.ckpt that loads as this project's."""
+    from s2r_lightning import rundir
+
     d = Path(run_dir)
     for need in (d / "metrics.csv", d / "checkpoints" / "last.ckpt"):
         if not need.is_file():
             return f"{str(run_dir)!r} has no {need.relative_to(d)}; allowed: a run directory of s2r-lightning"
+    if not rundir.loadable(d / "checkpoints" / "last.ckpt"):
+        return f"{str(run_dir)!r}: checkpoints/last.ckpt is not a checkpoint of s2r-lightning (damaged?); allowed: a run directory of s2r-lightning"
     return None
 
 
@@ -70,8 +74,10 @@ def main(argv: list[str] | None = None) -> None:
             raise SystemExit(2)
     try:
         diff = first_difference(*args)
-    except (OSError, EOFError, RuntimeError, KeyError, pickle.UnpicklingError) as err:  # a damaged file
-        print(f"error: cannot read the runs to compare: {type(err).__name__}: {err}", file=sys.stderr)
+    except (OSError, EOFError, RuntimeError, KeyError, ValueError, TypeError, pickle.UnpicklingError) as err:  # a damaged file
+        first = (str(err).strip().splitlines() or [""])[0]
+        print(f"error: cannot read the runs to compare ({type(err).__name__}: {first}); allowed: two run "
+              "directories of s2r-lightning with intact metrics.csv and checkpoints", file=sys.stderr)
         raise SystemExit(2) from None
     if diff is None:
         print(f"identical: {len(metric_rows(args[0]))} metric rows, final parameters and counters")

@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import argparse
 import errno
 import os
+import sys
 from pathlib import Path
+from typing import NoReturn
 
 
 class ConfigError(ValueError):
@@ -83,3 +86,12 @@ def os_error(what: str, err: OSError) -> ConfigError | ResourceError:
         return ConfigError(f"{what}: {str(blocking)!r} is a file, not a directory; allowed: a directory path "
                            "(the file is left as it is)")
     return ConfigError(f"{what}: cannot write {path!r} ({err.strerror or type(err).__name__}); allowed: a writable path")
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """argparse for the project's commands: a bad argument is one line, `error: ...; allowed:
+    ...`, exit code 2 (argparse's own prints the usage and a second line)."""
+
+    def error(self, message: str) -> NoReturn:
+        print(f"error: {message}; allowed: see {self.prog} --help", file=sys.stderr)
+        raise SystemExit(2)

@@ -10,18 +10,22 @@ on default, evaluate on image / video), using the built-in *evaluation* split of
 seed is the run's seed + `--seed-offset` (default 200000: neither the training env nor the
 periodic evaluation env of the run). Prints the mean +- std and, as its last line, one JSON object
 (`episode_return_mean`, `episode_return_std`, `episodes`, `returns`, ...); with `--video` writes an
-mp4 of the first episode (frames upscaled `--upscale` times with nearest neighbour, for viewing).
+mp4 of the first episode (frames upscaled `--upscale` times with nearest neighbour, for viewing):
+`--out` is the file (a path ending in .mp4, which must not exist) or its folder (default the run's
+videos/), where it is `evaluate_<checkpoint>_<setting>.mp4`, or `..._2.mp4` and on when taken.
+The agent acts in the precision it trained in, eagerly.
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from s2r_lightning.errors import OneLineParser
 
 SETTINGS = ("default", "image", "video")
 
@@ -39,36 +43,68 @@ def evaluation_config(run_config: dict[str, Any], setting: str | None) -> Any:
 
 
 def run_episodes(module: Any, env: Any, episodes: int, record: bool) -> tuple[list[float], list[np.ndarray]]:
-    """Deterministic (mean-action) episodes; the frames of the first when `record`."""
+    """Deterministic (mean-action) episodes; the frames of the first when `record` (the agent's
+    newest frame from pixels; a state agent's env renders one at its frame size)."""
     from s2r_lightning.callbacks.evaluation import _frame_hwc
+
+    pixels = len(env.observation_shape) == 3
+
+    def frame(obs: np.ndarray) -> np.ndarray:
+        return _frame_hwc(obs) if pixels else env.render_frame()
 
     returns, frames = [], []
     for ep in range(episodes):
         step = env.reset()
         total = 0.0
         if ep == 0 and record:
-            frames.append(_frame_hwc(step.obs))
+            frames.append(frame(step.obs))
         while not step.last:
             step = env.step(module.act_numpy(step.obs, deterministic=True))
             total += step.reward
             if ep == 0 and record:
-                frames.append(_frame_hwc(step.obs))
+                frames.append(frame(step.obs))
         returns.append(total)
     return returns, frames
 
 
+def video_place(out: Path | None, ckpt: Path) -> tuple[Path, Path | None, str]:
+    """(folder, file or None, how to name the place in an error): `out` ending in .mp4 is the file;
+    another `out` is the folder; without one, the run's videos/ (a loose checkpoint's: beside it)."""
+    if out is not None and out.suffix.lower() == ".mp4":
+        return out.parent, out, f"--out={str(out)!r}"
+    if out is not None:
+        return out, None, f"--out={str(out)!r}"
+    parent = ckpt.resolve().parent
+    folder = (parent.parent if parent.name == "checkpoints" else parent) / "videos"
+    return folder, None, f"the video folder {str(folder)!r} (no --out)"
+
+
+def free_video_name(folder: Path, ckpt: Path, setting: str) -> Path:
+    """`evaluate_<ckpt>_<setting>.mp4` in `folder`, or `..._2.mp4`, `..._3.mp4`, ... where that is
+    taken: an evaluation never replaces an earlier one's video."""
+    stem, n = f"evaluate_{ckpt.stem}_{setting}", 1
+    path = folder / f"{stem}.mp4"
+    while path.exists():
+        n += 1
+        path = folder / f"{stem}_{n}.mp4"
+    return path
+
+
 def main(argv: list[str] | None = None) -> dict[str, Any]:
-    p = argparse.ArgumentParser(prog="python -m s2r_lightning.evaluate", description=__doc__.splitlines()[0])
+    p = OneLineParser(prog="python -m s2r_lightning.evaluate", description=__doc__.splitlines()[0])
     p.add_argument("ckpt", type=Path, help="a checkpoint written by s2r-lightning (e.g. run_dir/checkpoints/last.ckpt)")
     p.add_argument("--episodes", type=int, default=10, help="deterministic episodes (default 10)")
     p.add_argument("--setting", choices=SETTINGS, default=None, help="background setting (default: the run's)")
     p.add_argument("--video", action="store_true", help="write an mp4 of the first episode")
     p.add_argument("--upscale", type=int, default=4, help="nearest-neighbour upscale of the video frames")
-    p.add_argument("--out", type=Path, default=None, help="where the mp4 goes (default: the run's videos/)")
+    p.add_argument("--out", type=Path, default=None,
+                   help="with --video: the mp4 (a path ending in .mp4) or its folder (default: the run's videos/)")
     p.add_argument("--seed-offset", type=int, default=200000, help="env seed = run seed + this")
     a = p.parse_args(argv)
-    if a.episodes < 1 or a.upscale < 1 or a.seed_offset < 0:
-        p.error("--episodes and --upscale must be >= 1, --seed-offset >= 0")
+    for flag, value, lo in (("--episodes", a.episodes, 1), ("--upscale", a.upscale, 1), ("--seed-offset", a.seed_offset, 0)):
+        if value < lo:
+            print(f"error: {flag}={value} is invalid; allowed: an integer >= {lo}", file=sys.stderr)
+            raise SystemExit(2)
 
     from s2r_lightning import build, rundir
     from s2r_lightning.errors import ConfigError, ResourceError, check_writable_dir, os_error
@@ -80,22 +116,33 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     if not rundir.loadable(a.ckpt):
         print(f"error: not a checkpoint: {a.ckpt}; allowed: a checkpoint written by s2r-lightning", file=sys.stderr)
         raise SystemExit(2)
-    video_dir = a.out or a.ckpt.resolve().parent.parent / "videos"
-    video_flag = f"--out={str(a.out)!r}" if a.out else f"the video folder {str(video_dir)!r} (no --out)"
-    if a.video:  # before the episodes: an unwritable folder is said at once, not after the run
+    if a.out is not None and not a.video:
+        print("error: --out is the video's place and there is no --video; allowed: --video with --out, "
+              "or neither", file=sys.stderr)
+        raise SystemExit(2)
+    if a.video:  # before the episodes: an unwritable place is said at once, not after them
+        folder, named, video_flag = video_place(a.out, a.ckpt)
+        if named is not None and named.is_dir():
+            fail(ConfigError(f"{video_flag} is a directory; allowed: a file path ending in .mp4, or a folder"))
+        if named is not None and named.exists():  # a path the user named: the default names are never taken
+            fail(ConfigError(f"{video_flag} exists; allowed: another path (an evaluation replaces no file)"))
         try:
-            check_writable_dir(video_flag, video_dir)
+            check_writable_dir(video_flag, folder)
         except ConfigError as err:
             fail(err)
-    module = build.load_module(a.ckpt)
+    try:
+        module = build.load_module(a.ckpt)
+    except ConfigError as err:  # an export, or a checkpoint of another version
+        fail(err)
     module.eval()
     cfg = evaluation_config(module.run_config, a.setting)
     seed = int(cfg.seed) + a.seed_offset
     if seed >= 2**32:
-        print(f"error: --seed-offset={a.seed_offset}: run seed + offset must be < 2**32", file=sys.stderr)
+        print(f"error: --seed-offset={a.seed_offset} is invalid with the run's seed {int(cfg.seed)}; "
+              f"allowed: at most {2**32 - 1 - int(cfg.seed)} (run seed + offset below 2**32)", file=sys.stderr)
         raise SystemExit(2)
     try:
-        build.verify_backgrounds(cfg)
+        build.verify_backgrounds(cfg, splits=("eval",))  # the only split it plays on
         env = build.make_env(cfg, seed=seed, split="eval")
     except ValueError as err:
         print(f"error: {err}", file=sys.stderr)
@@ -103,14 +150,12 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     same = build.eval_on_train_backgrounds(cfg)
     if same:
         print(f"note: {same}", flush=True)
-    record = a.video and len(env.observation_shape) == 3
-    returns, frames = run_episodes(module, env, a.episodes, record)
+    video = (named or free_video_name(folder, a.ckpt, str(cfg.setting.name))) if a.video else None
+    returns, frames = run_episodes(module, env, a.episodes, record=video is not None)
     mean, std = float(np.mean(returns)), float(np.std(returns))
-    video = None
-    if record:
+    if video is not None:
         from s2r_lightning.callbacks.evaluation import write_mp4
 
-        video = video_dir / f"evaluate_{a.ckpt.stem}_{cfg.setting.name}.mp4"
         big = [np.kron(f, np.ones((a.upscale, a.upscale, 1), dtype=np.uint8)) for f in frames]
         try:
             write_mp4(video, big, fps=30)

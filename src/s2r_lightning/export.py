@@ -10,14 +10,15 @@ The last line printed is one JSON object (path, size, what it holds).
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 from pathlib import Path
 
+from s2r_lightning.errors import OneLineParser
+
 
 def main(argv: list[str] | None = None) -> dict[str, object]:
-    p = argparse.ArgumentParser(prog="python -m s2r_lightning.export", description=__doc__.splitlines()[0])
+    p = OneLineParser(prog="python -m s2r_lightning.export", description=__doc__.splitlines()[0])
     p.add_argument("ckpt", type=Path, help="a checkpoint written by s2r-lightning (run_dir/checkpoints/last.ckpt)")
     p.add_argument("--out", type=Path, required=True, help="the export file to write (e.g. policy.pt)")
     p.add_argument("--with-critic", action="store_true", help="keep the critic too (Q-values, fine-tuning)")
@@ -46,7 +47,10 @@ def main(argv: list[str] | None = None) -> dict[str, object]:
         check_writable_dir(f"--out={str(a.out)!r}", a.out.parent)  # read-only, no permission
     except ConfigError as err:
         fail(str(err))
-    module = build.load_module(a.ckpt)
+    try:
+        module = build.load_module(a.ckpt)
+    except ConfigError as err:  # an export already, or a checkpoint of another version
+        fail(str(err))
     data = export_dict(module, with_critic=a.with_critic)
     tmp = a.out.with_name(a.out.name + ".tmp")
     try:

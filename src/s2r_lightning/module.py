@@ -470,7 +470,8 @@ class SACModule(L.LightningModule):
         checkpoint["run_config"] = self.run_config
         checkpoint["metric_sums"] = self.metrics.state_dict()
         checkpoint["elapsed_s"] = self.elapsed_s()
-        checkpoint["module_shapes"] = {"obs_shape": list(self.obs_shape), "action_dim": self.action_dim}
+        checkpoint["module_shapes"] = {"obs_shape": list(self.obs_shape), "action_dim": self.action_dim,
+                                       "precision": self.precision}  # evaluation rebuilds it in the same numerics
 
     @classmethod
     def load_from_checkpoint(cls, *args: Any, **kwargs: Any) -> SACModule:  # type: ignore[override]

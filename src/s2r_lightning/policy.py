@@ -76,7 +76,7 @@ class Policy:
         from s2r_lightning.evaluate import evaluation_config
 
         cfg = evaluation_config(self.run_config, setting)
-        build.verify_backgrounds(cfg)
+        build.verify_backgrounds(cfg, splits=(split,))
         return build.make_env(cfg, seed=seed, split=split)
 
 

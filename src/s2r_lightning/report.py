@@ -44,7 +44,6 @@ The last printed line is one JSON object with the table's figures.
 
 from __future__ import annotations
 
-import argparse
 import csv
 import json
 import math
@@ -53,6 +52,8 @@ import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
+
+from s2r_lightning.errors import OneLineParser
 
 PUBLISHED = Path(__file__).with_name("published_scores.json")
 DMC_MAX_RETURN = 1000.0
@@ -866,7 +867,7 @@ def report(root: Path, out: Path, columns: list[int], reps: int = 2000, docs: Pa
 
 
 def main(argv: list[str] | None = None) -> None:
-    p = argparse.ArgumentParser(prog="python -m s2r_lightning.report", description=__doc__.splitlines()[0])
+    p = OneLineParser(prog="python -m s2r_lightning.report", description=__doc__.splitlines()[0])
     p.add_argument("runs", type=Path, help="a folder holding run directories (searched recursively)")
     p.add_argument("--out", type=Path, default=None, help="where report.md and the PNGs go (default RUNS/report)")
     p.add_argument("--columns", type=int, nargs="+", default=[100000, 500000], help="env steps of the table's columns")
