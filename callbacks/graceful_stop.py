@@ -98,10 +98,10 @@ class GracefulStop(L.Callback):
         if self.received is not None and signum == signal.SIGINT:
             raise KeyboardInterrupt  # second Ctrl+C: stop now
         self.received = signum
-        previous = self._previous.get(signum)
-        if signum == signal.SIGTERM and callable(previous):
-            previous(signum, frame)  # Lightning's own notifier (DDP broadcast bookkeeping)
-        # SIGUSR2 is not passed on here: its handler (a requeue) waits for the checkpoint
+        # Nothing is passed on here. Not SIGUSR2: its handler (a requeue) waits for the checkpoint.
+        # Not SIGTERM to Lightning's notifier: under DDP it broadcasts from inside the handler
+        # (while this rank may be in another collective) and makes Lightning raise at a batch end
+        # on this rank alone; the ranks agree on the stop at each batch end (on_train_batch_end).
 
     def _requeue_handler(self) -> Callable[..., Any] | None:
         """The SIGUSR2 handler from before this project's own (EarlySignals' stands for the one it

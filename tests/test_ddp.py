@@ -180,3 +180,44 @@ def test_a_non_finite_loss_on_either_rank_is_seen_by_both() -> None:
     for rank in (0, 1):
         for how in ("check", "flush"):  # the earliest, not the first watched
             assert results[(rank, how)] == "non-finite actor_loss at env step 96; run stopped"
+
+
+def _sigterm_after_first_checkpoint(run_dir: Path, whole_group: bool) -> subprocess.CompletedProcess:
+    proc = subprocess.Popen(cli(run_dir, "steps=3200"), cwd=run_dir.parent, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    target = run_dir / "checkpoints" / "step_000000160.ckpt"
+    deadline = time.time() + 300
+    while not target.exists() and proc.poll() is None and time.time() < deadline:
+        time.sleep(0.05)
+    assert target.exists(), "no periodic checkpoint was written"
+    time.sleep(1.0)  # mid-update on both ranks
+    if whole_group:  # a cluster's notice reaches every rank (srun --signal, scancel)
+        os.killpg(proc.pid, signal.SIGTERM)
+    else:  # kill <pid> of the launching process: rank 0 alone
+        proc.send_signal(signal.SIGTERM)
+    try:
+        out, err = proc.communicate(timeout=120)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        out, err = proc.communicate()
+        raise AssertionError(f"the ranks did not stop within 120 s of SIGTERM (a deadlock): {err[-2000:]}") from None
+    return subprocess.CompletedProcess(proc.args, proc.returncode, out, err)
+
+
+def test_sigterm_stops_every_rank_at_one_checkpoint(tmp_path: Path) -> None:
+    """SIGTERM to rank 0 alone or to every rank: all ranks stop at one env step with a checkpoint
+    (and rank 1's state beside it), exit 0, and the run resumes."""
+    for whole_group in (False, True):
+        run = tmp_path / f"group_{whole_group}"
+        done = _sigterm_after_first_checkpoint(run, whole_group)
+        assert done.returncode == 0, done.stderr[-3000:]
+        assert "stopped by SIGTERM" in done.stdout, done.stdout[-2000:]
+        last = run / "checkpoints" / "last.ckpt"
+        ckpt = torch.load(last, map_location="cpu", weights_only=False)
+        side = torch.load(last.with_name("last.ckpt.rank1"), map_location="cpu", weights_only=False)
+        step = int(ckpt["counters"]["env_steps"])  # per rank
+        assert step > 80 and int(side["env_steps"]) == step  # both ranks' states at one env step
+        # it continues from there: a short budget past the stop
+        resumed = subprocess.run(cli(run, "resume=last", f"steps={2 * step + 160}"), cwd=tmp_path,
+                                 capture_output=True, text=True, timeout=400)
+        assert resumed.returncode == 0, resumed.stderr[-3000:]
