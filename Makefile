@@ -44,13 +44,14 @@ AGENTS ?= $(AGENT)
 SEEDS ?= 1-3
 LAUNCHER ?= basic
 # SEEDS: comma-separated seeds and ranges, SEEDS=1-5 or SEEDS=1,3-5,9 -> 1,2,3,4,5 / 1,3,4,5,9
-# (duplicates dropped); anything else -> BAD, refused by the sweep recipe
+# (duplicates dropped; printed as integers whatever the awk); anything else, a seed >= 2**32 or a
+# range of more than 10000 seeds -> BAD, refused by the sweep recipe
 SEED_SWEEP = $(shell awk -v s='$(SEEDS)' 'BEGIN { n = split(s, it, ","); bad = (n == 0); out = ""; \
 	for (i = 1; i <= n; i++) { lo = it[i]; hi = it[i]; \
 		if (it[i] ~ /^[0-9]+-[0-9]+$$/) { split(it[i], ab, "-"); lo = ab[1]; hi = ab[2] } \
 		else if (it[i] !~ /^[0-9]+$$/) { bad = 1; break } \
-		if (hi + 0 < lo + 0) { bad = 1; break } \
-		for (k = lo + 0; k <= hi + 0; k++) if (!(k in seen)) { seen[k] = 1; out = out (out == "" ? "" : ",") k } } \
+		if (hi + 0 < lo + 0 || hi + 0 > 4294967295 || hi - lo > 9999) { bad = 1; break } \
+		for (k = lo + 0; k <= hi + 0; k++) { v = sprintf("%.0f", k); if (!(v in seen)) { seen[v] = 1; out = out (out == "" ? "" : ",") v } } } \
 	print (bad ? "BAD" : out) }')
 # LAUNCHER=local runs every job at once on this machine: each sees GPUS GPUs (default: this
 # machine's, from nvidia-smi; 0 without one) and uses the launcher's cpus_per_task threads.
@@ -67,7 +68,7 @@ SWEEP_SIZE = $(shell echo $$(( $(words $(subst $(comma), ,$(TASKS))) * $(words $
 LOCAL_ENV = $(if $(filter local,$(LAUNCHER)),S2R_LOCAL_GPUS=$(GPUS) $(VISIBLE_ENV))
 LOCAL_ARGS = $(if $(filter local,$(LAUNCHER)),'trainer.threads=$${hydra:launcher.cpus_per_task}')
 sweep: $(STAMP) ## one run per task x agent x seed: make sweep TASKS=cup_catch,walker_walk AGENTS=s2r,rad SEEDS=1-5 [LAUNCHER=local|slurm] [GPUS=] [STEPS=]
-	@if [ "$(SEED_SWEEP)" = BAD ]; then echo "error: SEEDS='$(SEEDS)' is invalid; allowed: seeds and ranges N-M (M >= N) separated by commas, e.g. 1-5 or 1,3-5,9" >&2; exit 2; fi
+	@if [ "$(SEED_SWEEP)" = BAD ]; then echo "error: SEEDS='$(SEEDS)' is invalid; allowed: seeds below 2**32 and ranges N-M (M >= N, at most 10000 seeds) separated by commas, e.g. 1-5 or 1,3-5,9" >&2; exit 2; fi
 	@c=$$(env -u OMP_NUM_THREADS -u OMP_THREAD_LIMIT nproc); if [ "$(LAUNCHER)" = local ] && [ $(SWEEP_SIZE) -gt $$c ]; then echo "note: LAUNCHER=local starts all $(SWEEP_SIZE) jobs at once on $$c cores: each runs about $$(( ($(SWEEP_SIZE) + c - 1) / c ))x slower than alone; the default launcher runs them one after the other" >&2; fi
 	$(LOCAL_ENV) $(PY) -m s2r_lightning.train -m task=$(TASKS) agent=$(AGENTS) "seed=$(SEED_SWEEP)" setting=$(SETTING) resume=auto \
 		$(if $(filter-out basic,$(LAUNCHER)),hydra/launcher=$(LAUNCHER)) $(LOCAL_ARGS) $(if $(STEPS),steps=$(STEPS)) $(ARGS)

@@ -27,3 +27,14 @@ def test_a_run_directory_says_its_action_repeat(tmp_path: Path) -> None:
     assert run_action_repeat(tmp_path) == 4
     (tmp_path / "config.yaml").write_text("task:\n  name: hopper_stand\n  action_repeat: null\n")
     assert run_action_repeat(tmp_path) == default_action_repeat("hopper")  # null: the domain's, as the env resolves it
+
+
+def test_ranks_in_lockstep_move_the_total_by_ranks_x_repeat() -> None:
+    from omegaconf import OmegaConf
+
+    from s2r_lightning.budget import config_ranks
+
+    assert final_step(100000, 4, ranks=3) == 99996  # cup_catch on 3 GPUs
+    assert final_step(100000, 8, ranks=8) == 99968
+    assert config_ranks(OmegaConf.create({"devices": 4, "num_nodes": 2})) == 8
+    assert config_ranks(OmegaConf.create({"devices": "auto", "num_nodes": 1})) == 1

@@ -119,6 +119,18 @@ def test_the_lock_dies_with_its_process(tmp_path: Path) -> None:
     lock.release()
 
 
+def test_a_filesystem_without_locks_is_one_line(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import errno
+    import fcntl
+
+    def no_flock(fd: int, op: int) -> None:
+        raise OSError(errno.ENOSYS, os.strerror(errno.ENOSYS))
+
+    monkeypatch.setattr(fcntl, "flock", no_flock)  # a cluster filesystem mounted without flock
+    with pytest.raises(rundir.RunDirError, match=r"is on a filesystem without file locks \(Function not implemented\); allowed: "):
+        rundir.RunDirLock(tmp_path).acquire()
+
+
 # ------------------------------------------------------------------ 7. files that are not checkpoints
 @pytest.mark.parametrize("content", [b"", b"garbage, not a checkpoint", "torch"], ids=["empty", "garbage", "foreign"])
 def test_resume_from_a_file_that_is_not_a_checkpoint(tmp_path: Path, content: bytes | str) -> None:

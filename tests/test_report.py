@@ -176,3 +176,12 @@ def test_the_aggregate_and_its_profiles_are_reproducible(tmp_path: Path) -> None
     np.random.seed(5)
     performance_profiles(scores, thresholds, reps=10)
     assert np.random.random() == expected  # the caller's global numpy stream is put back
+
+
+def test_a_multi_gpu_run_counts_at_its_columns(tmp_path: Path) -> None:
+    # cup_catch on 3 ranks: the total moves by 12 env steps; it evaluates at 10008 and ends at 99996
+    d = fake_run(tmp_path, "cup_catch", "rad", 1, {0: 1.0, 10008: 100.0, 99996: 800.0}, repeat=4, budget=100000)
+    with (d / "config.yaml").open("a") as f:
+        f.write("trainer:\n  devices: 3\n  num_nodes: 1\n")
+    (run,) = scan(tmp_path)
+    assert run.ranks == 3 and run.at(10000) == 100.0 and run.at(100000) == 800.0

@@ -128,9 +128,14 @@ def assert_make_refuses(target: str, variable: str, value: str, allowed: str) ->
     assert "s2r_lightning.train" not in out.stdout  # nothing started
 
 
-@pytest.mark.parametrize("seeds", ["5-1", "1-", "a", "1,,2", "1-3-5", ""])
+@pytest.mark.parametrize("seeds", ["5-1", "1-", "a", "1,,2", "1-3-5", "", "4294967296", "4294967290-4294967299", "1-20000"])
 def test_make_sweep_refuses_seeds_it_cannot_read(seeds: str) -> None:
-    assert_make_refuses("sweep", "SEEDS", seeds, "seeds and ranges")
+    assert_make_refuses("sweep", "SEEDS", seeds, "seeds below 2**32 and ranges")
+
+
+def test_make_sweep_writes_large_seeds_as_integers() -> None:
+    # awk's default number format would print 2147483648 as 2.14748e+09
+    assert '"seed=2147483646,2147483647,2147483648,2147483649"' in make_sweep_line("SEEDS=2147483646-2147483649")
 
 
 @pytest.mark.parametrize("trials", ["0", "-2", "x", ""])

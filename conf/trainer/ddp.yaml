@@ -1,4 +1,4 @@
-# Data-parallel training: each rank owns its env (seed + rank), buffer and stream.
+# Data-parallel training: each rank owns its env (seed + 1000 x rank), buffer and stream.
 defaults:
   - default
   - _self_

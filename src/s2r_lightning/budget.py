@@ -9,9 +9,19 @@ from pathlib import Path
 from typing import Any
 
 
-def final_step(steps: int, repeat: int) -> int:
-    """The env step of the last policy step (and last evaluation) of a run with a budget of `steps`."""
-    return steps // repeat * repeat
+def final_step(steps: int, repeat: int, ranks: int = 1) -> int:
+    """The env step of the last policy step (and last evaluation) of a run with a budget of `steps`
+    (`ranks` processes in lockstep: the total moves by ranks x repeat per policy step)."""
+    stride = repeat * ranks
+    return steps // stride * stride
+
+
+def config_ranks(trainer_cfg: Any) -> int:
+    """The ranks a run's trainer config starts: devices x num_nodes (devices `auto`: counted as 1,
+    what a machine without GPUs starts)."""
+    devices = trainer_cfg.get("devices", 1) if trainer_cfg is not None else 1
+    nodes = trainer_cfg.get("num_nodes", 1) if trainer_cfg is not None else 1
+    return (devices if isinstance(devices, int) else 1) * (nodes if isinstance(nodes, int) else 1)
 
 
 def task_action_repeat(task: str, overrides: Sequence[str] = ()) -> int:

@@ -19,6 +19,7 @@ from lightning.pytorch.callbacks import ModelCheckpoint
 from omegaconf import DictConfig, OmegaConf
 
 from s2r_lightning import build, precision, rundir, threads
+from s2r_lightning.budget import config_ranks, final_step
 from s2r_lightning.callbacks import (
     EnvStepCheckpoint,
     EnvStepProgress,
@@ -163,6 +164,64 @@ def resolved_precision(cfg: DictConfig) -> str:
         raise ConfigError(str(err)) from None
 
 
+def _in_multirun() -> bool:
+    """Is this process a job of a Hydra -m sweep?"""
+    from hydra.core.hydra_config import HydraConfig
+    from hydra.types import RunMode
+
+    return HydraConfig.initialized() and HydraConfig.get().mode == RunMode.MULTIRUN
+
+
+def _leading_int(value: str) -> int:
+    """SLURM's per-node counts read `4` or `4(x2)`: the leading integer."""
+    digits = ""
+    for ch in value:
+        if not ch.isdigit():
+            break
+        digits += ch
+    return int(digits) if digits else 0
+
+
+def _check_ranks(t: DictConfig) -> None:
+    """Refuse, in one line and before anything is written, a layout of ranks that would hang or
+    shrink without a word: several ranks under accelerator=auto on a machine without a GPU (CPU
+    processes), several nodes outside a cluster launch (rank 0 waits for nodes that never come),
+    ranks per node other than SLURM's tasks per node (Lightning takes one rank per SLURM task), and
+    several ranks in a -m sweep job outside SLURM (Lightning starts each extra rank by running
+    the command again, which a sweep job's command cannot be)."""
+    import os
+
+    import torch
+    from lightning.fabric.plugins.environments import SLURMEnvironment, TorchElasticEnvironment
+
+    device, devices = _device(t), t.devices
+    if isinstance(devices, int) and devices > 1 and str(t.accelerator) == "auto" and device.type == "cpu":
+        raise ConfigError(f"trainer.devices={devices} is invalid with trainer.accelerator=auto on a machine where torch "
+                          f"sees no CUDA GPU (it would start {devices} CPU processes); allowed: 1, or "
+                          "trainer.accelerator=cpu for data-parallel training on CPU cores")
+    local = devices if isinstance(devices, int) else (torch.cuda.device_count() if device.type == "cuda" else 1)
+    slurm = SLURMEnvironment.detect()
+    if int(t.num_nodes) > 1 and not (slurm or TorchElasticEnvironment.detect()):
+        raise ConfigError(f"trainer.num_nodes={t.num_nodes} is invalid outside a cluster launch (no SLURM tasks, no "
+                          "torchrun here: rank 0 would wait for nodes that never come); allowed: 1, or a launch "
+                          "under srun or torchrun")
+    if slurm:
+        per_node = _leading_int(os.environ.get("SLURM_NTASKS_PER_NODE", "")) or None
+        if per_node is not None and per_node != local:
+            raise ConfigError(f"trainer.devices={devices} ({local} rank(s) per node) is invalid with SLURM's {per_node} "
+                              "task(s) per node: Lightning runs one rank per SLURM task; allowed: tasks per node "
+                              "(hydra.launcher.tasks_per_node, srun --ntasks-per-node) equal to trainer.devices")
+        nodes = _leading_int(os.environ.get("SLURM_NNODES", "")) or None
+        if nodes is not None and nodes != int(t.num_nodes):
+            raise ConfigError(f"trainer.num_nodes={t.num_nodes} is invalid with SLURM's {nodes} node(s); allowed: "
+                              f"trainer.num_nodes={nodes}, or hydra.launcher.nodes (srun --nodes) = trainer.num_nodes")
+    elif local > 1 and _in_multirun():
+        raise ConfigError(f"trainer.devices={devices} ({local} ranks) is invalid in a -m sweep job outside SLURM: "
+                          "Lightning starts each extra rank by running the command again; allowed: one rank per "
+                          "sweep job (LAUNCHER=local gives each job its own GPU), a multi-GPU run without -m, or "
+                          "LAUNCHER=slurm with tasks_per_node = gpus_per_node = trainer.devices")
+
+
 def _trainer(cfg: DictConfig, callbacks: list[L.Callback], resume_step: int | None) -> L.Trainer:
     t = cfg.trainer
     loggers = _loggers(cfg, resume_step)  # outside the try: its ConfigError is not the Trainer's
@@ -208,6 +267,7 @@ def train(cfg: DictConfig, callbacks: Sequence[L.Callback] = ()) -> dict[str, An
 
 def _train(cfg: DictConfig, early: EarlySignals, extra_callbacks: list[L.Callback]) -> dict[str, Any]:
     validate(cfg)
+    _check_ranks(cfg.trainer)
     try:
         threads.apply(cfg.trainer.threads, local_ranks=_cpu_ranks(cfg.trainer))
     except ValueError as err:  # a bad S2R_JOBS_SHARING_CPUS
@@ -234,10 +294,11 @@ def _train(cfg: DictConfig, early: EarlySignals, extra_callbacks: list[L.Callbac
         first_env = build.make_env(cfg, seed=int(cfg.seed), split="train")
     except ValueError as err:  # the env's own checks (camera id, sizes, background files): one line
         raise ConfigError(str(err)) from None
-    repeat = int(first_env.action_repeat)
-    if int(cfg.steps) % repeat and process_rank() == 0:
-        print(f"note: steps={cfg.steps} is not a multiple of the action repeat ({repeat}): the run stops at "
-              f"{int(cfg.steps) // repeat * repeat} env steps", flush=True)
+    repeat, ranks = int(first_env.action_repeat), config_ranks(cfg.trainer)
+    if int(cfg.steps) % (repeat * ranks) and process_rank() == 0:
+        per = f"the action repeat ({repeat})" if ranks == 1 else f"ranks x action repeat ({ranks} x {repeat})"
+        print(f"note: steps={cfg.steps} is not a multiple of {per}: the run stops at "
+              f"{final_step(int(cfg.steps), repeat, ranks)} env steps", flush=True)
     if (same := build.eval_on_train_backgrounds(cfg)) and process_rank() == 0:
         print(f"note: {same}", flush=True)
     obs_shape = tuple(first_env.observation_shape)

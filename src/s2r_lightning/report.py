@@ -78,6 +78,12 @@ class RunRecord:
     episodes: int | None = None  # episodes per evaluation (None: not recorded)
     budget: int | None = None  # the env steps the run was to train (None: not recorded)
     settings: dict[str, Any] | None = None  # experiment_settings of its config (None: not recorded)
+    ranks: int = 1  # processes stepping in lockstep (DDP): the total env step moves by ranks x repeat
+
+    @property
+    def stride(self) -> int:
+        """Total env steps of one policy step of every rank: how far apart two steps of the run lie."""
+        return self.action_repeat * self.ranks
 
     @property
     def group(self) -> tuple[str, str, str]:
@@ -91,12 +97,12 @@ class RunRecord:
         """The evaluation at `step`, or None: the nearest within one policy step either side (a
         periodic evaluation fires at the first policy step at or past a multiple of its cadence;
         a budget that is not a multiple of the action repeat ends just short of it)."""
-        hits = [s for s in self.evals if abs(s - step) < self.action_repeat]
+        hits = [s for s in self.evals if abs(s - step) < self.stride]
         return self.evals[min(hits, key=lambda s: (abs(s - step), -s))] if hits else None
 
     def meant_to_reach(self, step: int) -> bool:
         """Whether the run's budget reaches `step` (within one policy step; True when unknown)."""
-        return self.budget is None or self.budget > step - self.action_repeat
+        return self.budget is None or self.budget > step - self.stride
 
     def shortfall(self) -> str:
         """'<path> (at <env step> of <budget>)': where a run that has not reached a column stopped."""
@@ -122,7 +128,7 @@ def scan(root: Path) -> list[RunRecord]:
     from omegaconf import OmegaConf
 
     from s2r_lightning import ledger
-    from s2r_lightning.budget import config_action_repeat
+    from s2r_lightning.budget import config_action_repeat, config_ranks
 
     runs = []
     for config in sorted(root.rglob("config.yaml")):
@@ -141,7 +147,8 @@ def scan(root: Path) -> list[RunRecord]:
                               precision=str(OmegaConf.select(cfg, "trainer.precision", default="?")),
                               episodes=int(episodes) if episodes is not None else None,
                               budget=int(budget) if budget is not None else None,
-                              settings=experiment_settings(OmegaConf.to_container(cfg, resolve=True))))
+                              settings=experiment_settings(OmegaConf.to_container(cfg, resolve=True)),
+                              ranks=config_ranks(cfg.get("trainer"))))
     for e in ledger.entries(root):
         m = e.meta
         evals = {float(r["env_step"]): float(r["return_mean"]) for r in e.evals
@@ -603,7 +610,7 @@ def common_curve(runs: list[RunRecord]) -> tuple[list[float], Any, Any]:
 
     if not runs:
         return [], np.array([]), np.array([])
-    repeat = max(r.action_repeat for r in runs)
+    repeat = max(r.stride for r in runs)
     points: list[float] = []
     for x in sorted({x for r in runs for x in r.evals}):
         if points and x - points[-1] < repeat:

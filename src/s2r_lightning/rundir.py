@@ -55,6 +55,11 @@ class RunDirLock:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError as err:
             os.close(fd)
+            if err.errno in (errno.ENOSYS, errno.EOPNOTSUPP, errno.ENOLCK, errno.EINVAL):
+                raise RunDirError(  # e.g. a cluster filesystem mounted without flock
+                    f"run_dir={str(self.path.parent)!r} is on a filesystem without file locks ({os.strerror(err.errno)}); "
+                    "allowed: a run_dir on a filesystem with flock (a local disk, or one mounted with flock)"
+                ) from None
             if err.errno not in (errno.EWOULDBLOCK, errno.EACCES):
                 raise
             owner = self.path.read_text().strip() or "unknown"

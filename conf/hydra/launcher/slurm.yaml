@@ -8,7 +8,10 @@ defaults:
   - submitit_slurm
 timeout_min: 1440            # minutes per job (a longer run requeues and resumes)
 max_num_timeout: 5           # requeues after a timeout
-tasks_per_node: 1            # one training process per job (use trainer.devices for DDP)
+# One training process per job. Data-parallel jobs: Lightning runs one rank per SLURM task, so
+# tasks_per_node = gpus_per_node = trainer.devices (and nodes = trainer.num_nodes); a run whose
+# ranks do not match SLURM's tasks is refused before it starts.
+tasks_per_node: 1
 gpus_per_node: 1
 cpus_per_task: 8             # rendering + the learner
 mem_gb: 48                   # the paper's replay is ~3 GB per run, plus checkpoint writes
