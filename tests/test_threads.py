@@ -52,12 +52,15 @@ def test_the_value_reaches_torch(tmp_path: Path, monkeypatch: pytest.MonkeyPatch
     if sharing is not None:
         monkeypatch.setenv(threads.SHARING_ENV, sharing)
     torch.set_num_threads(3)  # anything else than what the run should set
+    monkeypatch.setenv("OMP_NUM_THREADS", "7")  # put back after the test
     cfg = compose_cfg([*TINY, "agent=state_sac", f"run_dir={tmp_path / 'run'}", "steps=80", "eval.episodes=1",
                        f"trainer.threads={value}", f"trainer.matmul_precision={matmul}"])
     torch.set_float32_matmul_precision("highest")
     train(cfg)
     expected = want if want is not None else max(1, threads.affinity_cores() // 2)
     assert torch.get_num_threads() == expected and torch.get_float32_matmul_precision() == matmul
+    # what Lightning's DDP launcher reads before it would reset rank 0 to cores // ranks
+    assert os.environ["OMP_NUM_THREADS"] == str(expected)
 
 
 @pytest.mark.parametrize("value", ["low", "tf32", 1])

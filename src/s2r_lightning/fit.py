@@ -149,11 +149,14 @@ def _device(t: DictConfig) -> Any:
     return torch.device("cuda" if wants_gpu and torch.cuda.is_available() else "cpu")
 
 
-def _cpu_ranks(t: DictConfig) -> int:
-    """Processes this run starts on this machine's CPU cores (CPU DDP ranks; 1 on a GPU)."""
-    if _device(t).type != "cpu" or not isinstance(t.devices, int):
-        return 1
-    return int(t.devices)
+def _local_ranks(t: DictConfig) -> int:
+    """Processes this run starts on this machine, which share its CPU cores (each GPU rank renders
+    and acts on them too): trainer.devices, or for `auto` the GPUs torch sees (1 without)."""
+    import torch
+
+    if isinstance(t.devices, int):
+        return int(t.devices)
+    return max(1, torch.cuda.device_count()) if _device(t).type == "cuda" else 1
 
 
 def resolved_precision(cfg: DictConfig) -> str:
@@ -269,7 +272,7 @@ def _train(cfg: DictConfig, early: EarlySignals, extra_callbacks: list[L.Callbac
     validate(cfg)
     _check_ranks(cfg.trainer)
     try:
-        threads.apply(cfg.trainer.threads, local_ranks=_cpu_ranks(cfg.trainer))
+        threads.apply(cfg.trainer.threads, local_ranks=_local_ranks(cfg.trainer))
     except ValueError as err:  # a bad S2R_JOBS_SHARING_CPUS
         raise ConfigError(str(err)) from None
     import torch

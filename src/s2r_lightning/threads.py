@@ -43,10 +43,13 @@ def resolve(value: object, local_ranks: int = 1) -> int:
 
 
 def apply(value: object, local_ranks: int = 1) -> int:
-    """Set torch's intra-op threads from `trainer.threads`; return the count set."""
+    """Set torch's intra-op threads from `trainer.threads`; return the count set. OMP_NUM_THREADS
+    says it too: Lightning's DDP launcher otherwise resets rank 0 to cores // ranks, and the
+    ranks it starts inherit the value."""
     import torch
 
     n = resolve(value, local_ranks)
+    os.environ["OMP_NUM_THREADS"] = str(n)
     if torch.get_num_threads() != n:
         torch.set_num_threads(n)
     return n
