@@ -253,3 +253,12 @@ def test_a_tasks_lr_reaches_only_the_agents_that_opt_in(args: list[str], actor_l
 
     hp = build.hyper(compose_cfg(args))
     assert (hp.actor_lr, hp.critic_lr) == pytest.approx((actor_lr, critic_lr))
+
+
+def test_a_smoke_run_keeps_out_of_the_real_runs_folder() -> None:
+    from omegaconf import OmegaConf
+
+    real = OmegaConf.to_container(compose_cfg(["task=cup_catch", "seed=2"]), resolve=True)["run_dir"]
+    smoke = OmegaConf.to_container(compose_cfg(["task=cup_catch", "seed=2", "preset=smoke"]), resolve=True)["run_dir"]
+    assert real == "runs/cup_catch/s2r/default/seed_2" and smoke == "runs/smoke/cup_catch/s2r/default/seed_2"
+    assert OmegaConf.to_container(compose_cfg(["preset=smoke", "run_dir=/tmp/mine"]))["run_dir"] == "/tmp/mine"

@@ -4,6 +4,8 @@
 # frames (100x100, crop 84: rendering costs the same at smaller sizes here), short episodes,
 # small networks and batches. Override anything on the command line as usual.
 steps: 1000                  # ENV steps
+# its own tree: a smoke run never takes the folder the real run of the same task / agent / seed needs
+run_dir: runs/smoke/${task.name}/${agent.name}/${setting.name}/seed_${seed}${s2r_sweep_suffix:}
 env:
   episode_length: 250        # ENV steps per episode
 replay:
