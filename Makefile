@@ -79,7 +79,7 @@ tune: $(STAMP) ## Optuna search of S2R's critic lr and beta end on a short budge
 	@if ! [[ "$(TRIALS)" =~ ^[1-9][0-9]*$$ ]]; then echo "error: TRIALS='$(TRIALS)' is invalid; allowed: an integer >= 1 (the runs of the search)" >&2; exit 2; fi
 	$(PY) -m s2r_lightning.train -m hydra/sweeper=tune hydra.sweeper.n_trials=$(TRIALS) \
 		'+hydra.hydra_logging.loggers.alembic.level=WARNING' task=$(TASK) agent=$(AGENT) setting=$(SETTING) \
-		seed=$(SEED) steps=$(TUNE_STEPS) $(ARGS)
+		seed=$(SEED) steps=$(TUNE_STEPS) resume=auto $(ARGS)
 
 RUNS ?= runs
 OUT ?=

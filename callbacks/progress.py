@@ -14,15 +14,27 @@ from s2r_lightning.callbacks.eta import EtaEstimator, evaluations_left, hms
 class TrainEpisodeLogger(L.Callback):
     """Logs train/episode_return and train/episode_length rows (with env_step) as episodes end.
 
-    Also flushes the module's accumulated update metrics at the end of training.
+    Also flushes the module's accumulated update metrics at the end of a run that trained to its
+    budget in this process. Not after a stop on a signal: the partial interval's sums are in the
+    stop's checkpoint, and the process that resumes it writes that interval's row where an
+    uninterrupted run would. Not in a process that made no update (a finished run resumed): its
+    sums are the checkpoint's, whose process flushed them itself.
     """
+
+    def __init__(self) -> None:
+        self._updates_at_start: int | None = None
+
+    def on_train_start(self, trainer: L.Trainer, pl_module: Any) -> None:
+        self._updates_at_start = int(pl_module.counters.updates)
 
     def on_train_batch_end(self, trainer: L.Trainer, pl_module: Any, outputs: Any, batch: Any, batch_idx: int) -> None:
         self._drain(trainer, pl_module)
 
     def on_train_end(self, trainer: L.Trainer, pl_module: Any) -> None:
         self._drain(trainer, pl_module)
-        pl_module.flush_metrics()
+        trained = self._updates_at_start is None or pl_module.counters.updates != self._updates_at_start
+        if trained and not getattr(pl_module, "stop_requested", False):
+            pl_module.flush_metrics()
 
     def _drain(self, trainer: L.Trainer, pl_module: Any) -> None:
         collector = trainer.datamodule.collector

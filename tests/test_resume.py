@@ -54,15 +54,15 @@ def _interrupt_and_resume(run_b: Path, sig: int, cwd: Path, precision: str) -> s
             assert code == -signal.SIGKILL
             break
         assert code == 0, err[-2000:]  # a clean stop after checkpointing
-        if "stopped by SIGTERM" in out:
+        if f"stopped by {signal.Signals(sig).name}" in out:
             break
     else:
-        pytest.fail("SIGTERM landed after the end of training in 3 attempts")
+        pytest.fail(f"{signal.Signals(sig).name} landed after the end of training in 3 attempts")
     run.rename(run_b)
     return subprocess.run(cli(run_b, "resume=last", precision=precision), cwd=cwd, capture_output=True, text=True, timeout=300)
 
 
-@pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM], ids=["sigkill", "sigterm"])
+@pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM, signal.SIGINT], ids=["sigkill", "sigterm", "sigint"])
 def test_killed_run_resumes_bit_exact(reference: Reference, tmp_path: Path, sig: int) -> None:
     run_b = tmp_path / "run"
     done = _interrupt_and_resume(run_b, sig, tmp_path, reference.precision)
@@ -103,3 +103,19 @@ def test_checkpoint_files_and_keep_last(reference: Path) -> None:
     # every=80 over 240 env steps: 80, 160, 240, keep_last=3; last.ckpt is the newest, no temp files
     assert ckpts == ["last.ckpt", "step_000000080.ckpt", "step_000000160.ckpt", "step_000000240.ckpt"]
     assert os.path.samefile(reference / "checkpoints" / "last.ckpt", reference / "checkpoints" / "step_000000240.ckpt")
+
+
+def test_resume_auto_of_a_finished_run_returns_its_final_score_and_trains_nothing(tmp_path: Path) -> None:
+    """What a replayed sweep or search (make sweep, make tune: resume=auto) gets for a trial whose
+    run is already done: its stored final evaluation, without a step more."""
+    from helpers import compose_cfg
+
+    from s2r_lightning.train import train
+
+    run = tmp_path / "run"
+    args = [*TINY, "agent=state_sac", f"run_dir={run}", "eval.video=false"]
+    first = train(compose_cfg(args))
+    rows = metric_rows(run)
+    again = train(compose_cfg([*args, "resume=auto"]))
+    assert first is not None and again == first
+    assert metric_rows(run) == rows  # no update, no evaluation, no row added

@@ -143,6 +143,15 @@ def test_make_tune_refuses_a_search_of_no_trials(trials: str) -> None:
     assert_make_refuses("tune", "TRIALS", trials, "an integer >= 1")
 
 
+def test_make_tune_resumes_the_trials_a_replayed_search_finds() -> None:
+    repo = Path(__file__).resolve().parents[1]
+    out = subprocess.run(["make", "-n", "-s", "-C", str(repo), "tune", "TASK=cartpole_swingup", "STAMP="],
+                         capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    line = " ".join(out.stdout.replace("\\\n", " ").split())
+    assert "hydra/sweeper=tune" in line and "resume=auto" in line
+
+
 def test_the_direct_form_of_a_search_of_no_trials_is_one_line() -> None:
     from s2r_lightning.config import ConfigError, preprocess_argv
 
