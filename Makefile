@@ -68,6 +68,7 @@ SWEEP_SIZE = $(shell echo $$(( $(words $(subst $(comma), ,$(TASKS))) * $(words $
 LOCAL_ENV = $(if $(filter local,$(LAUNCHER)),S2R_LOCAL_GPUS=$(GPUS) $(VISIBLE_ENV))
 LOCAL_ARGS = $(if $(filter local,$(LAUNCHER)),'trainer.threads=$${hydra:launcher.cpus_per_task}')
 sweep: $(STAMP) ## one run per task x agent x seed: make sweep TASKS=cup_catch,walker_walk AGENTS=s2r,rad SEEDS=1-5 [LAUNCHER=local|slurm] [GPUS=] [STEPS=]
+	@case "$(LAUNCHER)" in basic|local|slurm) ;; *) echo "error: LAUNCHER='$(LAUNCHER)' is invalid; allowed: basic (one job after the other), local (all at once on this machine), slurm" >&2; exit 2;; esac
 	@if [ "$(SEED_SWEEP)" = BAD ]; then echo "error: SEEDS='$(SEEDS)' is invalid; allowed: seeds below 2**32 and ranges N-M (M >= N, at most 10000 seeds) separated by commas, e.g. 1-5 or 1,3-5,9" >&2; exit 2; fi
 	@c=$$(env -u OMP_NUM_THREADS -u OMP_THREAD_LIMIT nproc); if [ "$(LAUNCHER)" = local ] && [ $(SWEEP_SIZE) -gt $$c ]; then echo "note: LAUNCHER=local starts all $(SWEEP_SIZE) jobs at once on $$c cores: each runs about $$(( ($(SWEEP_SIZE) + c - 1) / c ))x slower than alone; the default launcher runs them one after the other" >&2; fi
 	$(LOCAL_ENV) $(PY) -m s2r_lightning.train -m task=$(TASKS) agent=$(AGENTS) "seed=$(SEED_SWEEP)" setting=$(SETTING) resume=auto \

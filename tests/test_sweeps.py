@@ -133,6 +133,12 @@ def test_make_sweep_refuses_seeds_it_cannot_read(seeds: str) -> None:
     assert_make_refuses("sweep", "SEEDS", seeds, "seeds below 2**32 and ranges")
 
 
+@pytest.mark.parametrize("launcher", ["foo", "submitit_local", "submitit_slurm", ""])
+def test_make_sweep_refuses_a_launcher_it_does_not_configure(launcher: str) -> None:
+    # submitit_local / submitit_slurm exist in Hydra but skip conf/hydra/launcher's settings
+    assert_make_refuses("sweep", "LAUNCHER", launcher, "basic (one job after the other), local")
+
+
 def test_make_sweep_writes_large_seeds_as_integers() -> None:
     # awk's default number format would print 2147483648 as 2.14748e+09
     assert '"seed=2147483646,2147483647,2147483648,2147483649"' in make_sweep_line("SEEDS=2147483646-2147483649")
