@@ -298,16 +298,16 @@ def check_replay_fits(cfg: DictConfig, env: Any, *, device: torch.device) -> Non
 
 def buffer(cfg: DictConfig, env: Any, *, device: torch.device, rank: int, seed: int) -> FrameReplayBuffer:
     kind = storage_kind(cfg, device)
-    pixels = len(env.observation_shape) == 3
+    layout = replay_layout(cfg, env)
     return FrameReplayBuffer(
-        capacity=int(cfg.replay.capacity),
-        frame_shape=tuple(env.frame_shape),
-        action_dim=int(np.prod(env.action_shape)),
-        frame_stack=int(cfg.env.frame_stack) if pixels else 1,
+        capacity=layout["capacity"],
+        frame_shape=tuple(layout["frame_shape"]),
+        action_dim=layout["action_dim"],
+        frame_stack=int(cfg.env.frame_stack) if len(env.observation_shape) == 3 else 1,
         storage=kind,
         device=device,
         directory=Path(cfg.run_dir) / "replay" / f"rank_{rank}" if kind == "memmap" else None,
-        frame_dtype=np.uint8 if pixels else np.float32,
+        frame_dtype=np.dtype(layout["frame_dtype"]),
         n_step=int(cfg.replay.n_step),
         discount=float(cfg.agent.discount),
         seed=seed,
@@ -315,9 +315,10 @@ def buffer(cfg: DictConfig, env: Any, *, device: torch.device, rank: int, seed: 
 
 
 def replay_layout(cfg: DictConfig, env: Any) -> dict[str, Any]:
-    """The layout a replay checkpoint must share with the buffer that loads it (the fields of
-    FrameReplayBuffer's saved config): capacity, frame shape and dtype, action size."""
-    pixels = len(env.observation_shape) == 3  # as buffer() decides it
+    """The layout of this run's replay (buffer() builds it from this), which a replay checkpoint
+    must share to load (the fields of FrameReplayBuffer's saved config): capacity, frame shape
+    and dtype (uint8 pixels, float32 states), action size."""
+    pixels = len(env.observation_shape) == 3
     return {"capacity": int(cfg.replay.capacity), "frame_shape": list(env.frame_shape),
             "frame_dtype": np.dtype(np.uint8 if pixels else np.float32).str,
             "action_dim": int(np.prod(env.action_shape))}

@@ -176,13 +176,11 @@ def _in_multirun() -> bool:
 
 
 def _leading_int(value: str) -> int:
-    """SLURM's per-node counts read `4` or `4(x2)`: the leading integer."""
-    digits = ""
-    for ch in value:
-        if not ch.isdigit():
-            break
-        digits += ch
-    return int(digits) if digits else 0
+    """SLURM's per-node counts read `4` or `4(x2)`: the leading integer (0 for none)."""
+    import re
+
+    found = re.match(r"\d+", value)
+    return int(found.group()) if found else 0
 
 
 def _check_ranks(t: DictConfig) -> None:
@@ -194,7 +192,6 @@ def _check_ranks(t: DictConfig) -> None:
     the command again, which a sweep job's command cannot be)."""
     import os
 
-    import torch
     from lightning.fabric.plugins.environments import SLURMEnvironment, TorchElasticEnvironment
 
     device, devices = _device(t), t.devices
@@ -202,7 +199,7 @@ def _check_ranks(t: DictConfig) -> None:
         raise ConfigError(f"trainer.devices={devices} is invalid with trainer.accelerator=auto on a machine where torch "
                           f"sees no CUDA GPU (it would start {devices} CPU processes); allowed: 1, or "
                           "trainer.accelerator=cpu for data-parallel training on CPU cores")
-    local = devices if isinstance(devices, int) else (torch.cuda.device_count() if device.type == "cuda" else 1)
+    local = _local_ranks(t)
     slurm = SLURMEnvironment.detect()
     if int(t.num_nodes) > 1 and not (slurm or TorchElasticEnvironment.detect()):
         raise ConfigError(f"trainer.num_nodes={t.num_nodes} is invalid outside a cluster launch (no SLURM tasks, no "
