@@ -15,10 +15,13 @@ class TrainEpisodeLogger(L.Callback):
     """Logs train/episode_return and train/episode_length rows (with env_step) as episodes end.
 
     Also flushes the module's accumulated update metrics at the end of a run that trained to its
-    budget in this process. Not after a stop on a signal: the partial interval's sums are in the
-    stop's checkpoint, and the process that resumes it writes that interval's row where an
-    uninterrupted run would. Not in a process that made no update (a finished run resumed): its
-    sums are the checkpoint's, whose process flushed them itself.
+    budget in this process: at the end of its last batch, before the checkpoint of that batch is
+    written (callbacks run in list order and this one precedes the checkpoint's), so the final
+    checkpoint holds no partial sums and a kill after it loses no row; again at the end of
+    training for a run that stopped early on its evaluation target. Not after a stop on a
+    signal: the partial interval's sums are in the stop's checkpoint, and the process that
+    resumes it writes that interval's row where an uninterrupted run would. Not in a process
+    that made no update (a finished run resumed): its sums are the checkpoint's.
     """
 
     def __init__(self) -> None:
@@ -29,6 +32,8 @@ class TrainEpisodeLogger(L.Callback):
 
     def on_train_batch_end(self, trainer: L.Trainer, pl_module: Any, outputs: Any, batch: Any, batch_idx: int) -> None:
         self._drain(trainer, pl_module)
+        if trainer.datamodule.budget_spent():
+            pl_module.flush_metrics()
 
     def on_train_end(self, trainer: L.Trainer, pl_module: Any) -> None:
         self._drain(trainer, pl_module)

@@ -61,3 +61,18 @@ def test_ranks_must_match_slurms_tasks(cpu_only: pytest.MonkeyPatch) -> None:
     cpu_only.setenv("SLURM_JOB_NAME", "interactive")  # salloc + a plain launch: not SLURM's ranks
     cpu_only.setattr(fit, "_in_multirun", lambda: False)
     fit._check_ranks(trainer(accelerator="cpu", devices=2))
+
+
+def test_derived_seeds_count_the_gpus_of_devices_auto(cpu_only: pytest.MonkeyPatch) -> None:
+    # validate counts devices=auto as one rank; with 8 GPUs rank 7 runs with seed + 7000
+    from s2r_lightning.config import RANK_SEED_STRIDE, SEED_LIMIT
+
+    cfg = OmegaConf.create({"seed": SEED_LIMIT - 5 * RANK_SEED_STRIDE, "eval": {"seed_offset": 1},
+                            "trainer": trainer(devices="auto")})
+    fit._check_derived_seeds(cfg)  # no GPU: one rank, below the limit
+    cpu_only.setattr(fit, "_device", lambda t: torch.device("cuda"))
+    cpu_only.setattr(torch.cuda, "device_count", lambda: 8)
+    with pytest.raises(ConfigError, match=r"^seed=4294962296 is invalid with eval\.seed_offset=1 and 8 rank\(s\): derived seeds reach 4294969296"):
+        fit._check_derived_seeds(cfg)
+    cfg.seed = SEED_LIMIT - 8 * RANK_SEED_STRIDE
+    fit._check_derived_seeds(cfg)

@@ -105,6 +105,19 @@ def test_checkpoint_files_and_keep_last(reference: Path) -> None:
     assert os.path.samefile(reference / "checkpoints" / "last.ckpt", reference / "checkpoints" / "step_000000240.ckpt")
 
 
+def test_the_final_checkpoint_holds_no_unwritten_metrics(reference: Reference) -> None:
+    """The last interval's row is in metrics.csv before the final checkpoint is written: a run
+    killed after that checkpoint (before its process exits) has lost no row, and a resume of it,
+    which makes no update, has nothing to write."""
+    import torch
+
+    ckpt = torch.load(reference / "checkpoints" / "step_000000240.ckpt", map_location="cpu", weights_only=False)
+    assert ckpt["counters"]["env_steps"] == 240
+    assert ckpt["metric_sums"]["sums"] == {} and ckpt["metric_sums"]["counts"] == {}
+    update_rows = [r for r in rows(reference) if r.get("train/critic_loss")]
+    assert update_rows and float(update_rows[-1]["env_step"]) == 240.0
+
+
 def test_resume_auto_of_a_finished_run_returns_its_final_score_and_trains_nothing(tmp_path: Path) -> None:
     """What a replayed sweep or search (make sweep, make tune: resume=auto) gets for a trial whose
     run is already done: its stored final evaluation, without a step more."""

@@ -97,7 +97,7 @@ def hyper(cfg: DictConfig) -> SACHyper:
     aux_opt = {} if a.aux.name == registry.NONE else {"aux_lr": a.aux.lr, "aux_beta": a.aux.beta1}
     return SACHyper(
         feature_dim=a.feature_dim, hidden_dim=a.hidden_dim, num_layers=a.num_layers,
-        num_filters=a.num_filters, discount=a.discount, init_temperature=a.init_temperature,
+        num_filters=a.num_filters, init_temperature=a.init_temperature,
         actor_lr=a.actor_lr, actor_beta=a.actor_beta,  # a task's lr reaches only the agents that opt in (YAML)
         critic_lr=a.critic_lr, critic_beta=a.critic_beta,
         alpha_lr=a.alpha_lr, alpha_beta=a.alpha_beta, **aux_opt,

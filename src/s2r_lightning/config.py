@@ -328,6 +328,17 @@ SEED_LIMIT = 2**32
 RANK_SEED_STRIDE = 1000
 
 
+def check_derived_seeds(seed: int, offset: int, ranks: int) -> None:
+    """Refuse a seed whose derived seeds (evaluation: + offset; rank r: + RANK_SEED_STRIDE x r)
+    reach SEED_LIMIT with `ranks` ranks."""
+    top = max(seed + offset, seed + RANK_SEED_STRIDE * (ranks - 1))
+    if top >= SEED_LIMIT:
+        raise ConfigError(
+            f"seed={seed} is invalid with eval.seed_offset={offset} and {ranks} rank(s): derived seeds reach {top}; "
+            f"allowed: seed + eval.seed_offset and seed + {RANK_SEED_STRIDE} x (ranks - 1) below 2**32"
+        )
+
+
 def _check_media_dir(key: str, path: Any, exts: tuple[str, ...]) -> None:
     if path is None:
         return
@@ -378,13 +389,8 @@ def validate(cfg: DictConfig) -> None:
     offset = check(cfg, "eval.seed_offset", int_at_least(0), "an integer >= 0")
     devices = get(cfg, "trainer.devices")
     nodes = get(cfg, "trainer.num_nodes")
-    ranks = (int(devices) if is_int(devices) else 1) * (int(nodes) if is_int(nodes) else 1)
-    top = max(int(seed) + int(offset), int(seed) + RANK_SEED_STRIDE * (ranks - 1))
-    if top >= SEED_LIMIT:
-        raise ConfigError(
-            f"seed={seed} is invalid with eval.seed_offset={offset} and {ranks} rank(s): derived seeds reach {top}; "
-            f"allowed: seed + eval.seed_offset and seed + {RANK_SEED_STRIDE} x (ranks - 1) below 2**32"
-        )
+    # devices=auto counts as 1 here (no torch import); fit checks again with the ranks it starts
+    check_derived_seeds(int(seed), int(offset), (int(devices) if is_int(devices) else 1) * (int(nodes) if is_int(nodes) else 1))
     check(cfg, "eval.target_return", lambda v: v is None or num(v),
           "null or a finite number (a mean evaluation return)")
     for key in ("checkpoint.save_best", "eval.video", "allow_config_change", "trainer.deterministic",

@@ -29,7 +29,7 @@ from s2r_lightning.callbacks import (
 )
 from s2r_lightning.callbacks.checkpoint import RunDirCheckpointIO
 from s2r_lightning.callbacks.graceful_stop import EarlySignals
-from s2r_lightning.config import ConfigError, validate
+from s2r_lightning.config import ConfigError, check_derived_seeds, validate
 from s2r_lightning.counters import Counters
 from s2r_lightning.cpu_alloc import keep_freed_memory
 from s2r_lightning.data.datamodule import EnvDataModule, StreamConfig
@@ -222,6 +222,12 @@ def _check_ranks(t: DictConfig) -> None:
                           "LAUNCHER=slurm with tasks_per_node = gpus_per_node = trainer.devices")
 
 
+def _check_derived_seeds(cfg: DictConfig) -> None:
+    """The seed check of `validate` with the ranks this run starts: validate counts
+    devices=auto as one rank (it imports no torch), and each GPU rank derives its own seed."""
+    check_derived_seeds(int(cfg.seed), int(cfg.eval.seed_offset), _local_ranks(cfg.trainer) * int(cfg.trainer.num_nodes))
+
+
 def _trainer(cfg: DictConfig, callbacks: list[L.Callback], resume_step: int | None) -> L.Trainer:
     t = cfg.trainer
     loggers = _loggers(cfg, resume_step)  # outside the try: its ConfigError is not the Trainer's
@@ -268,6 +274,7 @@ def train(cfg: DictConfig, callbacks: Sequence[L.Callback] = ()) -> dict[str, An
 def _train(cfg: DictConfig, early: EarlySignals, extra_callbacks: list[L.Callback]) -> dict[str, Any]:
     validate(cfg)
     _check_ranks(cfg.trainer)
+    _check_derived_seeds(cfg)
     try:
         threads.apply(cfg.trainer.threads, local_ranks=_local_ranks(cfg.trainer))
     except ValueError as err:  # a bad S2R_JOBS_SHARING_CPUS

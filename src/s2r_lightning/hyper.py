@@ -10,13 +10,14 @@ class SACHyper:
     """SAC hyperparameters. Runs take every value from the config (conf/agent/_base.yaml and the
     agent's file, via build.hyper); these defaults serve direct construction (tests, notebooks)
     and are RAD's published settings (github.com/MishaLaskin/rad, its run scripts), the same as
-    the YAML's (tests/test_config.py checks that they agree)."""
+    the YAML's (tests/test_config.py checks that they agree). The discount is not here: the TD
+    target reads it from each batch, which the replay builds with agent.discount (n-step
+    returns discount by its powers)."""
 
     feature_dim: int = 50
     hidden_dim: int = 1024
     num_layers: int = 4
     num_filters: int = 32
-    discount: float = 0.99
     init_temperature: float = 0.1
     actor_lr: float = 1e-3
     actor_beta: float = 0.9

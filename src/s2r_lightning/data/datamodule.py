@@ -59,6 +59,11 @@ class ReplayStream(IterableDataset):
         gap = due - counters.updates
         return gap if 0 < gap < self.cfg.updates_per_step else 0
 
+    def spent(self) -> bool:
+        """The budget's last policy step is taken and its updates are made: the stream yields no
+        more batches (the batch just trained on was the run's last)."""
+        return self.collector.counters.policy_steps >= self.budget_policy_steps() and self.owed_updates() == 0
+
     def __iter__(self) -> Iterator[Any]:
         # Restore the RNG here, at the first next(): Lightning and the DataLoader have finished
         # drawing from the global generators by then, so the run continues bit for bit.
@@ -92,6 +97,11 @@ class EnvDataModule(L.LightningDataModule):
         self.collector: Collector | None = None
         self._pending_state: dict[str, Any] | None = None
         self._pending_rng: dict[str, Any] | None = None
+        self._stream: ReplayStream | None = None
+
+    def budget_spent(self) -> bool:
+        """The stream has yielded its last batch (see ReplayStream.spent); False before it exists."""
+        return self._stream is not None and self._stream.spent()
 
     def setup(self, stage: str) -> None:
         if self.collector is None:
@@ -112,6 +122,7 @@ class EnvDataModule(L.LightningDataModule):
         stream = ReplayStream(self.collector, self.cfg)
         stream.pending_rng = self._pending_rng
         self._pending_rng = None
+        self._stream = stream
         # batch_size=None: the stream yields whole batches; num_workers=0: the env, buffer and
         # policy live in this process (the policy runs on the module's device).
         return DataLoader(stream, batch_size=None, num_workers=0)
