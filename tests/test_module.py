@@ -268,6 +268,34 @@ def test_encoder_gradient_norms_are_logged_per_loss() -> None:
     out = state.update(type(b)(obs=s, action=b.action, reward=b.reward, next_obs=s, not_done=b.not_done,
                                discount=b.discount))
     assert "train/encoder_grad_norm" not in out  # an identity encoder has no gradient
+    assert "train/encoder_update_norm" not in out
+
+
+def test_encoder_update_norms_are_the_parameter_change_of_each_step() -> None:
+    # Each loss's update norm is how far its own optimiser step(s) moved the shared encoder
+    m = make_module(aux=True)
+    encoder = list(m.critic.encoder.parameters())
+    snapshots: dict[str, list[torch.Tensor]] = {}
+    last: list[str] = []
+
+    def observe(name: str, loss: torch.Tensor) -> None:
+        if last:  # the previous loss's steps are done: the encoder as they left it
+            snapshots[f"after_{last[-1]}"] = [p.detach().clone() for p in encoder]
+        snapshots[f"before_{name}"] = [p.detach().clone() for p in encoder]
+        last.append(name)
+
+    m.on_loss = observe
+    metrics = m.update(random_batch())
+    after_aux = [p.detach().clone() for p in encoder]
+    assert last[0] == "critic_loss" and last[-1] == "aux_loss"
+
+    def moved(a: list[torch.Tensor], b: list[torch.Tensor]) -> torch.Tensor:
+        return torch.cat([(y - x).flatten() for x, y in zip(a, b, strict=True)]).norm()
+
+    torch.testing.assert_close(metrics["train/encoder_update_norm"],
+                               moved(snapshots["before_critic_loss"], snapshots["after_critic_loss"]))
+    torch.testing.assert_close(metrics["train/aux_encoder_update_norm"], moved(snapshots["before_aux_loss"], after_aux))
+    assert metrics["train/encoder_update_norm"] > 0 and metrics["train/aux_encoder_update_norm"] > 0
 
 
 def test_multi_view_loss_refuses_identity_augmentation() -> None:

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import copy
 import functools
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from contextlib import contextmanager
 from typing import Any, NamedTuple
 
@@ -54,6 +54,11 @@ class Optimizers(NamedTuple):
     def of(cls, opts: list[Any]) -> Optimizers:
         critic, actor, alpha, *aux = opts
         return cls(critic, actor, alpha, aux[0] if aux else None, aux[1:])
+
+
+def _norm_of(tensors: Iterable[torch.Tensor]) -> torch.Tensor:
+    """The L2 norm of the tensors taken as one vector (a device scalar)."""
+    return torch.linalg.vector_norm(torch.stack(torch._foreach_norm(list(tensors))))
 
 
 def _tile(x: torch.Tensor, n: int) -> torch.Tensor:
@@ -332,9 +337,9 @@ class SACModule(L.LightningModule):
             SACModule._critic_graph, self._compile_losses, self,
             views[:m].flatten(0, 1), _tile(batch.action, m), _tile(target, m),
         )
-        enc_norm = self._step(opt.critic, loss, "critic_loss", norm_of=self.critic.encoder)
-        if enc_norm is not None:
-            metrics["train/encoder_grad_norm"] = enc_norm
+        norms = self._step(opt.critic, loss, "critic_loss", norm_of=self.critic.encoder)
+        if norms is not None:
+            metrics["train/encoder_grad_norm"], metrics["train/encoder_update_norm"] = norms
         return metrics
 
     def _critic_graph(
@@ -384,9 +389,9 @@ class SACModule(L.LightningModule):
         loss, metrics = compilation.call(
             _aux_graph, self._compile_losses, self.aux, aux_batch, self.critic.encoder, self.critic_target.encoder
         )
-        norm = self._step(opt.aux, loss, "aux_loss", norm_of=self.critic.encoder, extra=opt.extra_encoder)
-        if norm is not None:
-            metrics["train/aux_encoder_grad_norm"] = norm
+        norms = self._step(opt.aux, loss, "aux_loss", norm_of=self.critic.encoder, extra=opt.extra_encoder)
+        if norms is not None:
+            metrics["train/aux_encoder_grad_norm"], metrics["train/aux_encoder_update_norm"] = norms
         return metrics
 
     def _optimizers(self) -> list[Any]:
@@ -407,12 +412,16 @@ class SACModule(L.LightningModule):
     def _step(
         self, opt: Any, loss: torch.Tensor, name: str, norm_of: nn.Module | None = None,
         extra: Sequence[Any] = (),
-    ) -> torch.Tensor | None:
+    ) -> tuple[torch.Tensor, torch.Tensor] | None:
         """zero_grad -> backward -> step, and remember (on the device) if the loss went non-finite.
 
-        norm_of: a module whose gradient L2 norm from this loss is returned (a device scalar, no
-        sync; None when it has no gradient, e.g. State SAC's identity encoder). extra: optimisers
-        that step again on the same gradients after `opt` (CURL's double encoder step)."""
+        norm_of: a module for which (the L2 norm of this loss's gradient, the L2 norm of the
+        parameter change its steps made) are returned (device scalars, no sync; None when it has
+        no gradient, e.g. State SAC's identity encoder). Adam divides each gradient by its own
+        running scale, so two losses with very different gradient norms can move the shared
+        encoder by the same amount: the update norm is what compares them. extra: optimisers
+        that step again on the same gradients after `opt` (CURL's double encoder step); the
+        update norm counts their steps too."""
         self.metrics.watch(name, loss, env_step=self.counters.total_env_steps)
         if self.on_loss is not None:
             self.on_loss(name, loss)
@@ -420,15 +429,16 @@ class SACModule(L.LightningModule):
             return None
         opt.zero_grad(set_to_none=True)
         self._backward(loss)
-        norm = None
-        if norm_of is not None:
-            grads = [p.grad for p in norm_of.parameters() if p.grad is not None]
-            if grads:
-                norm = torch.linalg.vector_norm(torch.stack(torch._foreach_norm(grads)))
+        moved = [p for p in norm_of.parameters() if p.grad is not None] if norm_of is not None else []
+        if moved:
+            grad_norm = _norm_of(p.grad for p in moved)
+            before = [p.detach().clone() for p in moved]
         opt.step()
         for again in extra:
             again.step()
-        return norm
+        if not moved:
+            return None
+        return grad_norm, _norm_of(torch._foreach_sub([p.detach() for p in moved], before))
 
     # ----------------------------------------------------------------------------- logging
     def on_train_start(self) -> None:
