@@ -344,3 +344,32 @@ def test_sigterm_to_a_local_launcher_job_checkpoints_and_the_sweep_names_it(tmp_
     assert "Traceback" not in err and "UncompletedJobError" not in err
     (last,) = (tmp_path / "runs").rglob("last.ckpt")
     assert last.is_file()
+
+
+@pytest.mark.parametrize(("argv", "left_out"), [
+    (["-m", "seed=1,2", "trainer.precision=32-true,bf16-mixed", "run_dir=runs/x/seed_${seed}"], "trainer.precision"),
+    (["-m", "agent.batch_size=64,128", "run_dir=runs/${task.name}/${seed}"], "agent.batch_size"),
+    (["-m", "agent.batch_size=range(64,192,64)", "run_dir=runs/${agent.name}"], "agent.batch_size"),
+    (["-m", "hydra.sweeper.params.agent.critic_lr=interval(1e-4,1e-3)", "run_dir=runs/${seed}"], "agent.critic_lr"),
+    (["-m", "trainer.threads=1,2", "run_dir=runs/${seed}"], "trainer.threads"),
+])
+def test_an_interpolated_run_dir_that_leaves_out_a_swept_key_is_refused(argv: list[str], left_out: str) -> None:
+    from s2r_lightning.config import preprocess_argv
+    from s2r_lightning.errors import ConfigError
+
+    with pytest.raises(ConfigError, match=rf": {left_out} is swept but run_dir=\S+ does not contain it"):
+        preprocess_argv(argv)
+
+
+@pytest.mark.parametrize("argv", [
+    ["-m", "seed=1,2", "run_dir=runs/x/seed_${seed}"],
+    ["-m", "agent=rad,s2r", "seed=1,2", "run_dir=runs/${agent.name}/${seed}"],  # a group by its name
+    ["-m", "agent.batch_size=64,128", "run_dir=runs/${agent}/${seed}"],  # a node above the key
+    ["-m", "agent.batch_size=64,128", "run_dir=runs/${now:%H}/${hydra:job.num}"],
+    ["-m", "trainer.threads=1,2", "run_dir=runs/${seed}/threads_${trainer.threads}"],
+    ["-m", "seed=1", "agent.batch_size=64", "run_dir=runs/${seed}"],  # one job
+])
+def test_an_interpolated_run_dir_that_names_every_job_passes(argv: list[str]) -> None:
+    from s2r_lightning.config import preprocess_argv
+
+    assert preprocess_argv(argv)[-1] == argv[-1]

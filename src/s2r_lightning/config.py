@@ -216,8 +216,9 @@ def _check_swept_names(group: str, options: list[str], config_dir: Path | None) 
 def check_sweep_run_dir(argv: Sequence[str]) -> None:
     """ConfigError when a -m sweep of several jobs names one literal run_dir for all of them: each
     job after the first would find the first's run there (and refuse it, or resume it as its own).
-    Checked before Hydra starts, so no job runs; a run_dir with an interpolation passes (the
-    user's ${hydra:job.num} or ${s2r_sweep_suffix:} tells the jobs apart)."""
+    Checked before Hydra starts, so no job runs. A run_dir with interpolations must name every
+    swept key (`_check_interpolated_run_dir`) unless ${hydra:job.num} or ${s2r_sweep_suffix:}
+    in it tells the jobs apart."""
     from hydra.core.override_parser.overrides_parser import OverridesParser
     from hydra.errors import HydraException
 
@@ -240,7 +241,11 @@ def check_sweep_run_dir(argv: Sequence[str]) -> None:
     if named_by_suffix:
         _check_swept_keys_outside_path(parsed)
         _check_repeated_values(parsed)
-    if not run_dirs or "${" in str(run_dirs[-1].input_line):
+    if run_dirs and "${" in str(run_dirs[-1].input_line):
+        if not named_by_suffix:
+            _check_interpolated_run_dir(str(run_dirs[-1].input_line).partition("=")[2], parsed)
+        return
+    if not run_dirs:
         return
     run_dir = run_dirs[-1]
     others = [o for o in parsed if o.key_or_group != "run_dir"]
@@ -270,6 +275,54 @@ def check_sweep_run_dir(argv: Sequence[str]) -> None:
     jobs = "more" if per_dir is None else str(len(values) * per_dir)
     raise ConfigError(f"run_dir={run_dir.input_line.partition('=')[2]} gives {len(set(values))} folder(s) to {jobs} jobs of "
                       f"this -m sweep (jobs would share a folder and find each other's runs there); {tail}")
+
+
+#: interpolations in a run_dir that name every job of a sweep apart on their own
+_NAMES_EVERY_JOB = ("hydra:job.num", "hydra:job.id", "hydra:job.override_dirname", "s2r_sweep_suffix")
+
+
+def _swept_keys(parsed: Sequence[Any]) -> list[tuple[str, str]]:
+    """(key, override as given) of each override of a sweep that gives its key several values:
+    a list or range of several values, an interval, or a parameter of the sweeper's search
+    (hydra.sweeper.params.KEY)."""
+    from hydra.errors import HydraException
+
+    out = []
+    for o in parsed:
+        key = str(o.key_or_group)
+        if key.startswith("hydra.sweeper.params."):
+            out.append((key.removeprefix("hydra.sweeper.params."), str(o.input_line)))
+            continue
+        if key.startswith(("hydra.", "hydra/")) or key == "run_dir" or not o.is_sweep_override():
+            continue
+        try:
+            several = len(set(o.sweep_string_iterator())) > 1
+        except HydraException:  # an interval: its sweeper draws several values
+            several = True
+        if several:
+            out.append((key, str(o.input_line)))
+    return out
+
+
+def _check_interpolated_run_dir(run_dir: str, parsed: Sequence[Any]) -> None:
+    """ConfigError when a run_dir with interpolations leaves out a key the sweep varies: the jobs
+    that differ only in that key would share one folder, and each after the first would resume
+    (or refuse) another's run as its own. A key counts as in the path when the run_dir
+    interpolates it, a node above it (`${agent}` for agent.lr) or one of its sub-keys (`${agent.name}`
+    for agent=rad,s2r); the keys that name how fast or how long a job runs (train.yaml's
+    override_dirname exclude_keys) need not be in it."""
+    import re
+
+    if any(tag in run_dir for tag in _NAMES_EVERY_JOB):
+        return
+    refs = {m.strip() for m in re.findall(r"\$\{([^}:${]+)\}", run_dir)}
+    for key, given in _swept_keys(parsed):
+        bare = key.lstrip("+~")
+        if any(r == bare or r.startswith(bare + ".") or bare.startswith(r + ".") for r in refs):
+            continue
+        raise ConfigError(f"{given}: {bare} is swept but run_dir={run_dir} does not contain it, so jobs that differ only in "
+                          f"{bare} would share one folder; allowed: a run_dir with ${{{bare}}} in it, with "
+                          "${hydra:job.num} or ${s2r_sweep_suffix:}, or no run_dir= (the default path names each job)")
 
 
 #: keys the default run_dir holds in its path (the rest of the excluded keys are left out of it)
