@@ -67,6 +67,16 @@ def test_bad_arguments_name_the_field(kwargs: dict, field: str) -> None:
         make_env("cartpole_swingup", **{"seed": 0, **kwargs})
 
 
+def test_an_unbounded_action_spec_is_refused_and_a_bounded_one_mapped() -> None:
+    with pytest.raises(ValueError, match=r"^task\.name='lqr_lqr_6_2' is invalid: its actuators are unbounded"):
+        make_env("lqr_lqr_6_2", seed=0, from_pixels=False)
+    # quadruped's bounds differ per actuator: -1 and 1 land on each one's own limits
+    env = make_env("quadruped_walk", seed=0, from_pixels=False)
+    spec = env._env.action_spec()
+    np.testing.assert_allclose(env._actions(-np.ones(spec.shape)), spec.minimum)
+    np.testing.assert_allclose(env._actions(np.ones(spec.shape)), spec.maximum)
+
+
 def test_pixel_shapes_channels_first_and_frame_stack() -> None:
     env = make_env("cartpole_swingup", seed=0, image_size=SIZE, frame_stack=3)
     assert env.observation_shape == (9, SIZE, SIZE) and env.frame_shape == (3, SIZE, SIZE)

@@ -167,6 +167,16 @@ def test_cli_run_dir_under_a_file_exits_2_with_one_line_and_keeps_the_file(tmp_p
     assert tree(tmp_path) == ["results"] and f.read_text() == "mine\n"
 
 
+def test_a_task_with_unbounded_actions_is_one_line_and_nothing_is_created(tmp_path: Path) -> None:
+    # lqr's actuators have no control range (+-1e10): scaled onto it, a policy's actions blow the
+    # physics up and the first update is non-finite; refused before the run directory exists
+    proc = cli(*TINY, "agent=rad", "task=lqr_lqr_2_1", f"run_dir={tmp_path}/run", cwd=tmp_path)
+    assert proc.returncode == 2, proc.stderr[-2000:]
+    line = one_error(proc.stderr)
+    assert line.startswith("error: task.name='lqr_lqr_2_1' is invalid: its actuators are unbounded") and "allowed:" in line
+    assert tree(tmp_path) == []
+
+
 # ------------------------------------------------------------------ the replay: memory, disk, GPU
 def fake_env(*, pixels: bool = True, repeat: int = 4, per_episode: int = 250) -> SimpleNamespace:
     frame = (3, 100, 100) if pixels else (24,)

@@ -69,13 +69,27 @@ def default_camera_id(domain: str) -> int:
     return 2 if domain == "quadruped" else 0
 
 
-class ActionMap:
-    """Agent actions in [-1, 1] -> the action spec's bounds, checking shape and finiteness."""
+#: the bound dm_control reports for an actuator without a control range (MuJoCo's mjMAXVAL)
+UNBOUNDED = 1e10
 
-    def __init__(self, spec: Any) -> None:
+
+class ActionMap:
+    """Agent actions in [-1, 1] -> the action spec's bounds, checking shape and finiteness.
+
+    A spec with an unbounded actuator (lqr's tasks: +-1e10) is refused: the map would turn a
+    policy's tanh output into forces of up to 1e10, and the first update's losses are non-finite."""
+
+    def __init__(self, spec: Any, task: str = "") -> None:
         self.shape: tuple[int, ...] = tuple(spec.shape)
         self._low = np.broadcast_to(spec.minimum, self.shape).astype(np.float64)
         self._high = np.broadcast_to(spec.maximum, self.shape).astype(np.float64)
+        bounds = np.concatenate([self._low, self._high])
+        if not np.all(np.isfinite(bounds)) or np.any(np.abs(bounds) >= UNBOUNDED):
+            raise ValueError(
+                f"task.name={task!r} is invalid: its actuators are unbounded (action bounds "
+                f"{self._low.min():g} to {self._high.max():g}), and actions in [-1, 1] are mapped onto the "
+                "bounds; allowed: a task with bounded actions (every DMControl suite task but lqr's)"
+            )
         # Skip the affine map when it is the identity: (a + 1) / 2 * 2 - 1 is not exact in floats.
         self._identity = bool(np.all(self._low == -1) and np.all(self._high == 1))
 
@@ -144,7 +158,7 @@ class DMCEnv:
         self.image_size: int = config["image_size"]
         self.camera_id: int = config["camera_id"]
         self.policy_step_s: float = float(env.control_timestep()) * self.action_repeat
-        self._actions = ActionMap(env.action_spec())
+        self._actions = ActionMap(env.action_spec(), task)
         self.action_shape: tuple[int, ...] = self._actions.shape
         self._renderer = CameraRenderer(self.physics, self.camera_id)
         self._background, self._mask = background, None

@@ -15,7 +15,8 @@ class Step:
                 float32 (D,) proprioceptive state for state observations.
     reward:     reward summed over the action repeat (0.0 on the first step of an episode).
     terminated: a true terminal state (bootstrap with 0). Of the DMControl suite only lqr's tasks
-                terminate (inside an action repeat, which the env-step counters still count whole).
+                terminate, and those are refused (unbounded actions, envs.dmc.ActionMap); an env
+                that terminates inside an action repeat still counts the whole repeat.
     truncated:  the episode hit its time limit: the episode ends but the value bootstraps.
     first:      this is the first step of an episode (returned by reset()).
     """
