@@ -123,6 +123,8 @@ class EnvStepCheckpoint(L.Callback):
         self.save_on_end = save_on_end
         self.save_best = save_best
         self._last_saved_step = -1
+        #: updates made when it was saved (None: a checkpoint from before this was recorded)
+        self._last_saved_updates: int | None = -1
         self._best_return = float("-inf")
         self._best_step = -1
         self._best_seen_eval_step = -1  # the last evaluation considered for best.ckpt
@@ -142,7 +144,8 @@ class EnvStepCheckpoint(L.Callback):
     def save(self, trainer: L.Trainer, pl_module: Any) -> Path:
         """Checkpoint now (all ranks call this). Refuses after a non-finite loss."""
         step = pl_module.counters.total_env_steps
-        self._last_saved_step = step  # before the write: its state records this step as saved
+        # before the write: its state records this step (and its updates) as saved
+        self._last_saved_step, self._last_saved_updates = step, int(pl_module.counters.updates)
         final = self._write(trainer, pl_module, self.directory / f"step_{step:09d}.ckpt")
         self._link(trainer, final, self.last_path)
         if trainer.is_global_zero:
@@ -198,6 +201,10 @@ class EnvStepCheckpoint(L.Callback):
 
     def _step(self, trainer: L.Trainer, pl_module: Any, *, periodic: bool) -> None:
         best = self._new_best(trainer, pl_module)
+        if periodic and trainer.should_stop and not pl_module.stop_requested:
+            # the run ends at this batch (its evaluation target): the last interval's metrics row
+            # is written before the checkpoint, which then holds no partial sums to write again
+            pl_module.flush_metrics()
         saved = self.save(trainer, pl_module) if periodic else None
         if best:
             self._save_best(trainer, pl_module, saved)
@@ -219,15 +226,22 @@ class EnvStepCheckpoint(L.Callback):
     def on_train_end(self, trainer: L.Trainer, pl_module: Any) -> None:
         if pl_module.stop_requested:  # GracefulStop already checkpointed this step
             return
-        due = self.save_on_end and pl_module.counters.total_env_steps != self._last_saved_step
+        # Also when only updates were made since the last save: a checkpoint fires on the first
+        # update of the step that crosses it, and the step's other updates (updates_per_step > 1)
+        # belong in the final checkpoint.
+        moved = self._last_saved_updates is not None and int(pl_module.counters.updates) != self._last_saved_updates
+        due = self.save_on_end and (pl_module.counters.total_env_steps != self._last_saved_step or moved)
         self._step(trainer, pl_module, periodic=due)
 
     def state_dict(self) -> dict[str, Any]:
-        return {"last_saved_step": self._last_saved_step, "best_return": self._best_return,
+        return {"last_saved_step": self._last_saved_step, "last_saved_updates": self._last_saved_updates,
+                "best_return": self._best_return,
                 "best_step": self._best_step, "best_seen_eval_step": self._best_seen_eval_step}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self._last_saved_step = int(state["last_saved_step"])
+        saved_updates = state.get("last_saved_updates")
+        self._last_saved_updates = None if saved_updates is None else int(saved_updates)
         self._best_return = float(state.get("best_return", float("-inf")))
         self._best_step = int(state.get("best_step", -1))
         self._best_seen_eval_step = int(state.get("best_seen_eval_step", -1))

@@ -90,6 +90,12 @@ def test_target_return_stops_at_the_first_evaluation_reaching_it(
     assert out["final_return"] == 8.0
     assert ckpt_state(run_dir / "checkpoints" / "last.ckpt")["env_step"] == 80
     assert "reached eval.target_return=8" in capsys.readouterr().out
+    # the checkpoint at the stopping step came after the last metrics row: no partial sums in it
+    ckpt = torch.load(run_dir / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=False)
+    assert ckpt["metric_sums"]["counts"] == {}
+    with (run_dir / "metrics.csv").open() as f:
+        updates = [r for r in csv.DictReader(f) if r.get("train/critic_loss")]
+    assert float(updates[-1]["env_step"]) == 80.0
 
 
 def test_lightning_model_checkpoint_and_early_stopping_see_the_evaluation(

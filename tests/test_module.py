@@ -271,9 +271,17 @@ def test_encoder_gradient_norms_are_logged_per_loss() -> None:
     assert "train/encoder_update_norm" not in out
 
 
-def test_encoder_update_norms_are_the_parameter_change_of_each_step() -> None:
-    # Each loss's update norm is how far its own optimiser step(s) moved the shared encoder
-    m = make_module(aux=True)
+@pytest.mark.parametrize("aux", ["s2r", "curl"])
+def test_encoder_update_norms_are_the_parameter_change_of_each_step(aux: str) -> None:
+    # Each loss's update norm is how far its own optimiser step(s) moved the shared encoder;
+    # CURL's second encoder step (a second Adam on the same gradient) counts with the first
+    from s2r_lightning.losses.curl import CURLLoss
+
+    if aux == "curl":
+        m = SACModule(obs_shape=(9, 24, 24), action_dim=2, hp=SACHyper(hidden_dim=32, crop_size=20), aux=CURLLoss(50, encoder_double_step=True))
+        assert m.aux.extra_encoder_steps == 1
+    else:
+        m = make_module(aux=True)
     encoder = list(m.critic.encoder.parameters())
     snapshots: dict[str, list[torch.Tensor]] = {}
     last: list[str] = []

@@ -81,6 +81,17 @@ def test_a_checkpoint_between_the_updates_of_one_step_resumes_bit_exact(tmp_path
     ckpt = torch.load(run_b / "checkpoints" / "step_000000080.ckpt", map_location="cpu", weights_only=False, mmap=True)
     assert ckpt["counters"]["updates"] % 3 == 1  # written between the updates of a step
     assert first_difference(ref, run_b) is None
+    # The final checkpoint holds the last step's every update and no unwritten metrics, so a
+    # resume of the finished run owes nothing and writes no row
+    final = torch.load(ref / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=False)
+    last_row = [r for r in rows(ref) if r.get("train/critic_loss")][-1]
+    assert final["counters"]["env_steps"] == 240 and final["counters"]["updates"] % 3 == 0
+    assert float(last_row["env_step"]) == 240.0 and float(last_row["updates"]) == final["counters"]["updates"]
+    assert final["metric_sums"]["counts"] == {}
+    before = rows(ref)
+    again = subprocess.run(cli(ref, "agent.updates_per_step=3", "resume=auto"), cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    assert again.returncode == 0, again.stderr[-2000:]
+    assert rows(ref) == before
 
 
 def test_resume_refuses_another_config(reference: Path, tmp_path: Path) -> None:

@@ -264,8 +264,7 @@ def test_make_sweep_local_notes_more_jobs_than_cores() -> None:
     assert "note:" not in stderr(f"1-{cores}")
 
 
-@pytest.mark.parametrize("argv", [["-m", "trainer.threads=1,2"], ["-m", "seed=1,2", "logger=default,quiet"], ["-m", "steps=1000,2000"],
-                                  ["-m", "preset=none,smoke", "run_dir=runs/p${s2r_sweep_suffix:}"]])
+@pytest.mark.parametrize("argv", [["-m", "trainer.threads=1,2"], ["-m", "seed=1,2", "logger=default,quiet"], ["-m", "steps=1000,2000"]])
 def test_sweeping_a_key_the_run_dir_leaves_out_is_refused(argv: list[str]) -> None:
     from s2r_lightning.config import preprocess_argv
     from s2r_lightning.errors import ConfigError
@@ -352,6 +351,16 @@ def test_sigterm_to_a_local_launcher_job_checkpoints_and_the_sweep_names_it(tmp_
     (["-m", "agent.batch_size=range(64,192,64)", "run_dir=runs/${agent.name}"], "agent.batch_size"),
     (["-m", "hydra.sweeper.params.agent.critic_lr=interval(1e-4,1e-3)", "run_dir=runs/${seed}"], "agent.critic_lr"),
     (["-m", "trainer.threads=1,2", "run_dir=runs/${seed}"], "trainer.threads"),
+    # the suffix appends the swept keys but those of the default path and the cadence keys
+    (["-m", "preset=none,smoke", "run_dir=runs/p${s2r_sweep_suffix:}"], "preset"),
+    (["-m", "seed=1,2", "run_dir=runs/mine${s2r_sweep_suffix:}"], "seed"),
+    (["-m", "seed=1,2", "run_dir=runs/${hydra:job.override_dirname}"], "seed"),
+    # a group by its name only: two agents may share any other value
+    (["-m", "agent=rad,s2r", "run_dir=runs/${agent.critic_lr}/${seed}"], "agent"),
+    # an Optuna search: its parameters from the sweeper's file, or given as a dict
+    (["-m", "hydra/sweeper=tune", "run_dir=runs/tune/${seed}"], "agent.critic_lr"),
+    (["-m", "hydra/sweeper=tune", "hydra.sweeper.params={agent.actor_lr: 'interval(1e-4,1e-3)'}",
+      "run_dir=runs/t/${agent.critic_lr}/${agent.aux.beta.end}"], "agent.actor_lr"),
 ])
 def test_an_interpolated_run_dir_that_leaves_out_a_swept_key_is_refused(argv: list[str], left_out: str) -> None:
     from s2r_lightning.config import preprocess_argv
@@ -368,6 +377,10 @@ def test_an_interpolated_run_dir_that_leaves_out_a_swept_key_is_refused(argv: li
     ["-m", "agent.batch_size=64,128", "run_dir=runs/${now:%H}/${hydra:job.num}"],
     ["-m", "trainer.threads=1,2", "run_dir=runs/${seed}/threads_${trainer.threads}"],
     ["-m", "seed=1", "agent.batch_size=64", "run_dir=runs/${seed}"],  # one job
+    ["-m", "seed=1,2", "agent.batch_size=8,16", "run_dir=runs/mine/${seed}${s2r_sweep_suffix:}"],
+    ["-m", "hydra/sweeper=tune", "run_dir=runs/tune/${seed}${s2r_sweep_suffix:}"],
+    ["-m", "hydra/sweeper=tune", "run_dir=runs/tune/${agent.critic_lr}/${agent.aux.beta.end}"],
+    ["-m", "agent.batch_size=8,16", "run_dir=runs/${oc.select:agent.batch_size,0}"],
 ])
 def test_an_interpolated_run_dir_that_names_every_job_passes(argv: list[str]) -> None:
     from s2r_lightning.config import preprocess_argv

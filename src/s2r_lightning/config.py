@@ -236,16 +236,16 @@ def check_sweep_run_dir(argv: Sequence[str]) -> None:
     if not ({"-m", "--multirun"} & flags or any(o.key_or_group == "hydra.mode" and o.value() == "MULTIRUN" for o in parsed)):
         return
     run_dirs = [o for o in parsed if o.key_or_group == "run_dir" and not o.is_delete()]
-    named_by_suffix = not run_dirs or ("s2r_sweep_suffix" in str(run_dirs[-1].input_line)
-                                       and "hydra:job.num" not in str(run_dirs[-1].input_line))
-    if named_by_suffix:
+    if not run_dirs:  # the default path: the swept keys other than its own are appended
         _check_swept_keys_outside_path(parsed)
         _check_repeated_values(parsed)
-    if run_dirs and "${" in str(run_dirs[-1].input_line):
-        if not named_by_suffix:
-            _check_interpolated_run_dir(str(run_dirs[-1].input_line).partition("=")[2], parsed)
         return
-    if not run_dirs:
+    given = str(run_dirs[-1].input_line).partition("=")[2]
+    if any(tag in given for tag in _NAMES_EVERY_JOB):
+        return
+    if "${" in given:
+        _check_repeated_values(parsed)  # a repeated value is the same job, in the same folder
+        _check_interpolated_run_dir(given, parsed)
         return
     run_dir = run_dirs[-1]
     others = [o for o in parsed if o.key_or_group != "run_dir"]
@@ -259,8 +259,8 @@ def check_sweep_run_dir(argv: Sequence[str]) -> None:
                 per_dir *= len(list(o.sweep_string_iterator()))
             except HydraException:  # an interval sweep: as many jobs as its sweeper draws
                 per_dir = None
-    tail = ("allowed: one distinct run_dir per job, a run_dir with ${hydra:job.num} or ${s2r_sweep_suffix:} in it, "
-            "or no run_dir= (the default path names each job)")
+    tail = ("allowed: one distinct run_dir per job, a run_dir with ${hydra:job.num} in it or one that interpolates "
+            "every swept key, or no run_dir= (the default path names each job)")
     if not run_dir.is_sweep_override():
         if per_dir == 1:
             return
@@ -278,20 +278,37 @@ def check_sweep_run_dir(argv: Sequence[str]) -> None:
 
 
 #: interpolations in a run_dir that name every job of a sweep apart on their own
-_NAMES_EVERY_JOB = ("hydra:job.num", "hydra:job.id", "hydra:job.override_dirname", "s2r_sweep_suffix")
+_NAMES_EVERY_JOB = ("hydra:job.num", "hydra:job.id")
+#: interpolations that append a job's swept overrides except train.yaml's override_dirname
+#: exclude_keys (task, agent, setting, seed, steps, ...): those must be in the path besides
+_SUFFIXES = ("s2r_sweep_suffix", "hydra:job.override_dirname")
+
+
+def _override_dirname_excluded() -> set[str]:
+    cfg = OmegaConf.load(CONF_DIR / "train.yaml")
+    return {str(k) for k in OmegaConf.select(cfg, "hydra.job.config.override_dirname.exclude_keys", default=[]) or []}
 
 
 def _swept_keys(parsed: Sequence[Any]) -> list[tuple[str, str]]:
-    """(key, override as given) of each override of a sweep that gives its key several values:
-    a list or range of several values, an interval, or a parameter of the sweeper's search
-    (hydra.sweeper.params.KEY)."""
+    """(key, override as given) of each key the sweep gives several values: a list or range of
+    several values, an interval, a parameter of the sweeper's search (`hydra.sweeper.params.KEY=`,
+    `hydra.sweeper.params={KEY: ...}`, or the `params:` of a sweeper file of this project chosen
+    with `hydra/sweeper=NAME`)."""
     from hydra.errors import HydraException
 
     out = []
     for o in parsed:
         key = str(o.key_or_group)
+        if key == "hydra/sweeper" and not o.is_delete():
+            path = CONF_DIR / "hydra" / "sweeper" / f"{o.value()}.yaml"
+            params = OmegaConf.load(path).get("params") if path.is_file() else None
+            out += [(str(k), f"{o.input_line} (its params)") for k in (params or {})]
+            continue
         if key.startswith("hydra.sweeper.params."):
             out.append((key.removeprefix("hydra.sweeper.params."), str(o.input_line)))
+            continue
+        if key == "hydra.sweeper.params" and isinstance(o.value(), dict):
+            out += [(str(k), str(o.input_line)) for k in o.value()]
             continue
         if key.startswith(("hydra.", "hydra/")) or key == "run_dir" or not o.is_sweep_override():
             continue
@@ -304,25 +321,39 @@ def _swept_keys(parsed: Sequence[Any]) -> list[tuple[str, str]]:
     return out
 
 
+def _in_path(key: str, refs: set[str]) -> bool:
+    """Whether a run_dir interpolating `refs` tells apart the values of `key`: a config group
+    (task, agent, ...) by `${group}` or `${group.name}` (a sweep's options of a group have distinct
+    names, _check_swept_names); any other key by itself or a node above it (`${agent}` for agent.lr)."""
+    if (CONF_DIR / key).is_dir():
+        return key in refs or f"{key}.name" in refs
+    return any(r == key or key.startswith(r + ".") for r in refs)
+
+
 def _check_interpolated_run_dir(run_dir: str, parsed: Sequence[Any]) -> None:
     """ConfigError when a run_dir with interpolations leaves out a key the sweep varies: the jobs
     that differ only in that key would share one folder, and each after the first would resume
-    (or refuse) another's run as its own. A key counts as in the path when the run_dir
-    interpolates it, a node above it (`${agent}` for agent.lr) or one of its sub-keys (`${agent.name}`
-    for agent=rad,s2r); the keys that name how fast or how long a job runs (train.yaml's
-    override_dirname exclude_keys) need not be in it."""
+    (or refuse) another's run as its own. ${hydra:job.num} names every job; with
+    ${s2r_sweep_suffix:} (or ${hydra:job.override_dirname}) only the keys it leaves out (train.yaml's
+    override_dirname exclude_keys: task, agent, setting, seed, steps, ...) must be interpolated;
+    otherwise every swept key (`_in_path`)."""
     import re
 
     if any(tag in run_dir for tag in _NAMES_EVERY_JOB):
         return
     refs = {m.strip() for m in re.findall(r"\$\{([^}:${]+)\}", run_dir)}
+    refs |= {m.strip() for m in re.findall(r"\$\{oc\.select:([^,}]+)", run_dir)}
+    suffixed = any(tag in run_dir for tag in _SUFFIXES)
+    excluded = _override_dirname_excluded()
     for key, given in _swept_keys(parsed):
         bare = key.lstrip("+~")
-        if any(r == bare or r.startswith(bare + ".") or bare.startswith(r + ".") for r in refs):
+        if (suffixed and bare not in excluded) or _in_path(bare, refs):
             continue
+        ways = f"${{{bare}}}" + (" or ${" + bare + ".name}" if (CONF_DIR / bare).is_dir() else "")
+        suffix = "" if bare in excluded else ", with ${s2r_sweep_suffix:}"
         raise ConfigError(f"{given}: {bare} is swept but run_dir={run_dir} does not contain it, so jobs that differ only in "
-                          f"{bare} would share one folder; allowed: a run_dir with ${{{bare}}} in it, with "
-                          "${hydra:job.num} or ${s2r_sweep_suffix:}, or no run_dir= (the default path names each job)")
+                          f"{bare} would share one folder; allowed: a run_dir with {ways} in it{suffix}, with "
+                          "${hydra:job.num}, or no run_dir= (the default path names each job)")
 
 
 #: keys the default run_dir holds in its path (the rest of the excluded keys are left out of it)

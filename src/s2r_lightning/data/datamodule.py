@@ -43,6 +43,7 @@ class ReplayStream(IterableDataset):
         self.cfg = cfg
         #: global RNG state to restore when iteration (re)starts: set by a checkpoint restore
         self.pending_rng: dict[str, Any] | None = None
+        self._final = False  # see spent()
 
     def budget_policy_steps(self) -> int:
         """This rank's policy-step budget: budget / (world_size x action_repeat), rounded down."""
@@ -60,9 +61,9 @@ class ReplayStream(IterableDataset):
         return gap if 0 < gap < self.cfg.updates_per_step else 0
 
     def spent(self) -> bool:
-        """The budget's last policy step is taken and its updates are made: the stream yields no
-        more batches (the batch just trained on was the run's last)."""
-        return self.collector.counters.policy_steps >= self.budget_policy_steps() and self.owed_updates() == 0
+        """The batch yielded last is the stream's final one: the budget's last policy step is
+        taken and this is the last of its updates (the run ends after training on it)."""
+        return self._final
 
     def __iter__(self) -> Iterator[Any]:
         # Restore the RNG here, at the first next(): Lightning and the DataLoader have finished
@@ -75,12 +76,16 @@ class ReplayStream(IterableDataset):
         # A checkpoint may fall between the updates of one policy step (updates_per_step > 1:
         # evaluations and checkpoints fire on the update that crosses their env step): a resume
         # first makes the updates that step still owes, as the uninterrupted run did.
-        for _ in range(self.owed_updates()):
+        owed = self.owed_updates()
+        for i in range(owed):
+            self._final = c.counters.policy_steps >= budget and i == owed - 1
             yield c.buffer.sample(self.cfg.batch_size)
         while c.counters.policy_steps < budget:
             c.step(random_action=c.counters.policy_steps < self.cfg.init_steps)
             if c.counters.policy_steps >= self.cfg.init_steps:
-                for _ in range(self.cfg.updates_per_step):
+                last = self.cfg.updates_per_step - 1
+                for i in range(self.cfg.updates_per_step):
+                    self._final = c.counters.policy_steps >= budget and i == last
                     yield c.buffer.sample(self.cfg.batch_size)
 
 

@@ -79,7 +79,7 @@ class ActionMap:
     A spec with an unbounded actuator (lqr's tasks: +-1e10) is refused: the map would turn a
     policy's tanh output into forces of up to 1e10, and the first update's losses are non-finite."""
 
-    def __init__(self, spec: Any, task: str = "") -> None:
+    def __init__(self, spec: Any, task: str) -> None:
         self.shape: tuple[int, ...] = tuple(spec.shape)
         self._low = np.broadcast_to(spec.minimum, self.shape).astype(np.float64)
         self._high = np.broadcast_to(spec.maximum, self.shape).astype(np.float64)
