@@ -72,7 +72,7 @@ def test_derived_seeds_count_the_gpus_of_devices_auto(cpu_only: pytest.MonkeyPat
     fit._check_derived_seeds(cfg)  # no GPU: one rank, below the limit
     cpu_only.setattr(fit, "_device", lambda t: torch.device("cuda"))
     cpu_only.setattr(torch.cuda, "device_count", lambda: 8)
-    with pytest.raises(ConfigError, match=r"^seed=4294962296 is invalid with eval\.seed_offset=1 and 8 rank\(s\): derived seeds reach 4294969296"):
+    with pytest.raises(ConfigError, match=r"^seed=4294962296 is invalid with eval\.seed_offset=1 and 8 rank\(s\) \(trainer\.devices=auto: the GPUs torch sees\): derived seeds reach 4294969296"):
         fit._check_derived_seeds(cfg)
     cfg.seed = SEED_LIMIT - 8 * RANK_SEED_STRIDE
     fit._check_derived_seeds(cfg)

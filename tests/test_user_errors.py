@@ -539,7 +539,7 @@ def test_a_swept_run_dir_with_fewer_folders_than_jobs_is_refused(argv: list[str]
     ["-m", "seed=1", "run_dir=RUN"],  # one job
     ["seed=1,2", "run_dir=RUN"],  # not a sweep: Hydra refuses the list itself
     ["-m", "seed=1,2", "run_dir=RUN/${hydra:job.num}"],
-    ["-m", "seed=1,2", "run_dir=RUN${s2r_sweep_suffix:}"],
+    ["-m", "seed=1,2", "run_dir=RUN/seed_${seed}${s2r_sweep_suffix:}"],  # the suffix leaves the seed out
     ["-m", "seed=1,2"],  # the default path names each job
     ["-m", "run_dir=A,B"],  # one folder per job
     ["-m", "run_dir=A,B", "seed=3", "agent=rad"],

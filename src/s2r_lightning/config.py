@@ -412,13 +412,13 @@ SEED_LIMIT = 2**32
 RANK_SEED_STRIDE = 1000
 
 
-def check_derived_seeds(seed: int, offset: int, ranks: int) -> None:
+def check_derived_seeds(seed: int, offset: int, ranks: int, ranks_from: str = "") -> None:
     """Refuse a seed whose derived seeds (evaluation: + offset; rank r: + RANK_SEED_STRIDE x r)
-    reach SEED_LIMIT with `ranks` ranks."""
+    reach SEED_LIMIT with `ranks` ranks (`ranks_from`: where that count came from, for the message)."""
     top = max(seed + offset, seed + RANK_SEED_STRIDE * (ranks - 1))
     if top >= SEED_LIMIT:
         raise ConfigError(
-            f"seed={seed} is invalid with eval.seed_offset={offset} and {ranks} rank(s): derived seeds reach {top}; "
+            f"seed={seed} is invalid with eval.seed_offset={offset} and {ranks} rank(s){ranks_from}: derived seeds reach {top}; "
             f"allowed: seed + eval.seed_offset and seed + {RANK_SEED_STRIDE} x (ranks - 1) below 2**32"
         )
 

@@ -225,7 +225,9 @@ def _check_ranks(t: DictConfig) -> None:
 def _check_derived_seeds(cfg: DictConfig) -> None:
     """The seed check of `validate` with the ranks this run starts: validate counts
     devices=auto as one rank (it imports no torch), and each GPU rank derives its own seed."""
-    check_derived_seeds(int(cfg.seed), int(cfg.eval.seed_offset), _local_ranks(cfg.trainer) * int(cfg.trainer.num_nodes))
+    t = cfg.trainer
+    where = "" if isinstance(t.devices, int) else f" (trainer.devices={t.devices}: the GPUs torch sees)"
+    check_derived_seeds(int(cfg.seed), int(cfg.eval.seed_offset), _local_ranks(t) * int(t.num_nodes), where)
 
 
 def _trainer(cfg: DictConfig, callbacks: list[L.Callback], resume_step: int | None) -> L.Trainer:
