@@ -216,9 +216,8 @@ def _check_swept_names(group: str, options: list[str], config_dir: Path | None) 
 def check_sweep_run_dir(argv: Sequence[str]) -> None:
     """ConfigError when a -m sweep of several jobs names one literal run_dir for all of them: each
     job after the first would find the first's run there (and refuse it, or resume it as its own).
-    Checked before Hydra starts, so no job runs. A run_dir with interpolations must name every
-    swept key (`_check_interpolated_run_dir`) unless ${hydra:job.num} or ${s2r_sweep_suffix:}
-    in it tells the jobs apart."""
+    Checked before Hydra starts, so no job runs. A run_dir with ${hydra:job.num} passes; one
+    with other interpolations must name every swept key (`_check_interpolated_run_dir`)."""
     from hydra.core.override_parser.overrides_parser import OverridesParser
     from hydra.errors import HydraException
 
@@ -284,9 +283,10 @@ _NAMES_EVERY_JOB = ("hydra:job.num", "hydra:job.id")
 _SUFFIXES = ("s2r_sweep_suffix", "hydra:job.override_dirname")
 
 
-def _override_dirname_excluded() -> set[str]:
+def _override_dirname_excluded() -> list[str]:
+    """train.yaml's override_dirname exclude_keys: the swept keys a job's suffix leaves out."""
     cfg = OmegaConf.load(CONF_DIR / "train.yaml")
-    return {str(k) for k in OmegaConf.select(cfg, "hydra.job.config.override_dirname.exclude_keys", default=[]) or []}
+    return [str(k) for k in OmegaConf.select(cfg, "hydra.job.config.override_dirname.exclude_keys", default=[]) or []]
 
 
 def _swept_keys(parsed: Sequence[Any]) -> list[tuple[str, str]]:
@@ -344,7 +344,7 @@ def _check_interpolated_run_dir(run_dir: str, parsed: Sequence[Any]) -> None:
     refs = {m.strip() for m in re.findall(r"\$\{([^}:${]+)\}", run_dir)}
     refs |= {m.strip() for m in re.findall(r"\$\{oc\.select:([^,}]+)", run_dir)}
     suffixed = any(tag in run_dir for tag in _SUFFIXES)
-    excluded = _override_dirname_excluded()
+    excluded = set(_override_dirname_excluded())
     for key, given in _swept_keys(parsed):
         bare = key.lstrip("+~")
         if (suffixed and bare not in excluded) or _in_path(bare, refs):
@@ -363,9 +363,7 @@ PATH_KEYS = ("task", "agent", "setting", "seed", "run_dir")
 def _keys_outside_path() -> list[str]:
     """Keys of train.yaml's override_dirname exclude_keys that the default run_dir path does not
     hold either (logger, preset, trainer.threads, resume): a job's folder does not show them."""
-    cfg = OmegaConf.load(CONF_DIR / "train.yaml")
-    excluded = OmegaConf.select(cfg, "hydra.job.config.override_dirname.exclude_keys", default=[]) or []
-    return [str(k) for k in excluded if k not in PATH_KEYS and not str(k).startswith("hydra")]
+    return [k for k in _override_dirname_excluded() if k not in PATH_KEYS and not k.startswith("hydra")]
 
 
 def _check_swept_keys_outside_path(parsed: Sequence[Any]) -> None:
