@@ -421,6 +421,55 @@ def snapshot(root: Path) -> tuple[Path, str]:
     return dest, head
 
 
+def commit_folder(dest: Path, msg: str) -> bool:
+    """git-commit `dest` (a ledger folder inside the repository) alone, with `msg`; False (and a
+    warning) when git refused. A folder staged by a failed commit is unstaged again, so it never
+    rides along in someone's unrelated commit; the next campaign start commits it."""
+    rel = dest.relative_to(REPO) if dest.is_relative_to(REPO) else None
+    if rel is None:
+        return False
+    for cmd in (["git", "add", "--", str(rel)], ["git", "commit", "-q", "-m", msg, "--", str(rel)]):
+        out = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, check=False)
+        if out.returncode != 0:
+            print(f"[campaign] warning: {' '.join(cmd[:2])} failed: {out.stderr.strip()[:200]}; the next "
+                  "campaign start commits it", flush=True)
+            subprocess.run(["git", "reset", "-q", "--", str(rel)], cwd=REPO, capture_output=True, check=False)
+            return False
+    print(f"[campaign] committed {rel}", flush=True)
+    return True
+
+
+def uncommitted_entries(results: Path) -> list[Path]:
+    """The ledger folders under `results` (each holding run.json) with a file git has not
+    committed as it is: untracked, staged or changed. [] when `results` is outside the repository
+    or git is missing. A deleted entry is left to whoever deleted it."""
+    results = Path(results).resolve()
+    if not results.is_relative_to(REPO):
+        return []
+    try:
+        out = subprocess.run(["git", "status", "--porcelain", "-z", "--untracked-files=all", "--", str(results)],
+                             cwd=REPO, capture_output=True, text=True, check=False)
+    except OSError:  # no git on this machine
+        return []
+    if out.returncode != 0:
+        return []
+    fields = out.stdout.split("\0")
+    folders: set[Path] = set()
+    i = 0
+    while i < len(fields):
+        status, path = fields[i][:2], fields[i][3:]
+        i += 2 if "R" in status or "C" in status else 1  # a rename's or copy's source follows
+        if not path:
+            continue
+        for parent in (REPO / path).parents:
+            if parent == results or not parent.is_relative_to(results):
+                break
+            if (parent / ledger.RUN_JSON).is_file() and not parent.name.endswith((".tmp", ".old")):
+                folders.add(parent)
+                break
+    return sorted(folders)
+
+
 def _die_with_parent() -> None:
     """In the child: SIGTERM when the campaign dies (even by kill -9), so the run checkpoints."""
     try:
@@ -596,17 +645,19 @@ class Campaign:
             print(log_tail(job.run_dir, 10), flush=True)
 
     def _commit(self, job: Job, dest: Path, final: float) -> None:
-        rel = dest.relative_to(REPO) if dest.is_relative_to(REPO) else None
-        if rel is None:
-            return
         msg = (f"results: {job.key.label} {job.key.task} seed {job.key.seed} ({job.info['precision']}): "
                f"{final:.0f} at {job.reached} env steps")
-        for cmd in (["git", "add", "--", str(rel)], ["git", "commit", "-q", "-m", msg, "--", str(rel)]):
-            out = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, check=False)
-            if out.returncode != 0:
-                print(f"[campaign] warning: {' '.join(cmd[:2])} failed: {out.stderr.strip()[:200]}", flush=True)
-                return
-        print(f"[campaign] committed {rel}", flush=True)
+        commit_folder(dest, msg)
+
+    def _commit_leftovers(self) -> None:
+        """Commit the ledger entries an earlier start recorded and did not commit (its commit
+        failed, or it was killed in between), one commit each, as `_commit` would have."""
+        for folder in uncommitted_entries(self.results):
+            m = ledger.entries(folder)[0].meta
+            label = m["agent"] + (f"+{m['variant']}" if m.get("variant") else "")
+            commit_folder(folder, f"results: {label} {m['task']} seed {m['seed']} ({m['precision']}): "
+                                  f"{float(m['final_return']):.0f} at {m['env_steps']} env steps "
+                                  "(recorded by an earlier campaign start)")
 
     def _claim_root(self) -> None:
         """One campaign per root: refuse while another one runs; after one that died, let its jobs
@@ -648,6 +699,8 @@ class Campaign:
         self.root.mkdir(parents=True, exist_ok=True)
         self._claim_root()
         self._write_state()  # the root is ours from now on: a second start is refused
+        if self.commit:
+            self._commit_leftovers()
         (self.root / PAUSED).unlink(missing_ok=True)  # a pause of a campaign that died with no job left
         if working_tree:
             dirty = subprocess.run(["git", "-C", str(REPO), "status", "--porcelain", "--", "src", "callbacks", "conf"],

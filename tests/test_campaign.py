@@ -498,3 +498,59 @@ def test_the_learning_rate_leaves_out_the_warm_up_and_disturbed_rows(tmp_path: P
     assert ledger.learning_rate(metrics, window=1000) == pytest.approx(20.0)  # the last 1000 env steps: 20, 20
     metrics.write_text("env_step,updates,perf/env_steps_per_s\n1000,0,100.0\n")
     assert ledger.learning_rate(metrics) is None and ledger.learning_rate(tmp_path / "none.csv") is None
+
+
+def _git(repo: Path, *args: str) -> str:
+    return subprocess.run(["git", "-C", str(repo), *args], capture_output=True, text=True, check=True).stdout
+
+
+def _fake_entry(folder: Path, seed: int, final: float) -> Path:
+    folder.mkdir(parents=True)
+    meta = {"task": "cartpole_swingup", "agent": "s2r", "variant": "shared_crop", "seed": seed,
+            "precision": "32-true", "final_return": final, "env_steps": 100000}
+    (folder / ledger.RUN_JSON).write_text(json.dumps(meta))
+    (folder / "eval.csv").write_text(f"env_step,updates,episodes,return_mean\n100000,12000,100,{final}\n")
+    return folder
+
+
+def test_a_recorded_run_left_uncommitted_is_committed_by_the_next_start(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    camp = load_benchmark("campaign")
+    repo = (tmp_path / "repo").resolve()
+    repo.mkdir()
+    _git(repo, "init", "-q")
+    _git(repo, "config", "user.email", "t@example.invalid")
+    _git(repo, "config", "user.name", "t")
+    (repo / "README").write_text("x\n")
+    _git(repo, "add", "README")
+    _git(repo, "commit", "-q", "-m", "init")
+    monkeypatch.setattr(camp, "REPO", repo)
+    results = repo / "benchmarks" / "results"
+    group = results / "cartpole_swingup" / "s2r+shared_crop" / "default" / "32-true"
+    # a commit refused by a hook: the folder must not stay staged for the user's next commit
+    hook = repo / ".git" / "hooks" / "pre-commit"
+    hook.write_text("#!/bin/sh\nexit 1\n")
+    hook.chmod(0o755)
+    refused = _fake_entry(group / "seed_1", 1, 612.4)
+    assert not camp.commit_folder(refused, "results: s2r+shared_crop seed 1")
+    assert _git(repo, "diff", "--cached", "--name-only") == ""
+    hook.unlink()
+    killed = _fake_entry(group / "seed_2", 2, 701.0)  # recorded, then the campaign died
+    _fake_entry(group / "seed_3.tmp", 3, 1.0)  # a write a kill interrupted: not an entry
+    (repo / "notes.txt").write_text("the user's own file\n")
+    assert camp.uncommitted_entries(results) == [refused, killed]
+    assert camp.uncommitted_entries(tmp_path / "elsewhere") == []  # outside the repository
+
+    camp.Campaign([], tmp_path / "root", results, 1, True)._commit_leftovers()
+    subjects = _git(repo, "log", "--format=%s").splitlines()
+    assert subjects[:2] == [
+        "results: s2r+shared_crop cartpole_swingup seed 2 (32-true): 701 at 100000 env steps (recorded by an earlier campaign start)",
+        "results: s2r+shared_crop cartpole_swingup seed 1 (32-true): 612 at 100000 env steps (recorded by an earlier campaign start)",
+    ]
+    for rev, seed in (("HEAD", 2), ("HEAD~1", 1)):  # one commit per entry, holding only its folder
+        files = _git(repo, "show", "--name-only", "--format=", rev).split()
+        assert files and all(f.startswith(f"benchmarks/results/cartpole_swingup/s2r+shared_crop/default/32-true/seed_{seed}/") for f in files)
+    left = sorted(line[3:] for line in _git(repo, "status", "--porcelain", "--untracked-files=all").splitlines())
+    assert left == ["benchmarks/results/cartpole_swingup/s2r+shared_crop/default/32-true/seed_3.tmp/eval.csv",
+                    "benchmarks/results/cartpole_swingup/s2r+shared_crop/default/32-true/seed_3.tmp/run.json",
+                    "notes.txt"]
+    assert camp.uncommitted_entries(results) == []

@@ -264,3 +264,23 @@ def test_an_entry_keeps_its_config_and_a_group_that_mixes_configs_is_named(tmp_p
     out = report(root, tmp_path / "out", [100000], reps=50, docs=docs)
     assert out["config_differences"] == lines and lines[0] in docs.read_text()
     assert lines[0] in (tmp_path / "out" / "report.md").read_text()
+
+
+def test_a_replaced_entry_is_swapped_whole_and_its_leftovers_are_not_entries(tmp_path: Path) -> None:
+    root, run = tmp_path / "results", tmp_path / "run"
+    run.mkdir()
+    (run / "config.yaml").write_text("steps: 100000\ntask:\n  name: cartpole_swingup\n  action_repeat: 8\nseed: 1\n")
+    (run / "metrics.csv").write_text("env_step,perf/elapsed_s\n100000,1000.0\n")
+    key = ledger.Key("cartpole_swingup", "rad", 1)
+    finals = []
+    for final in (400, 650):
+        (run / "eval.csv").write_text(f"env_step,updates,episodes,return_mean\n100000,12000,100,{final}\n")
+        dest = ledger.record(run, root, key, command=["train"], overrides=[], repo=tmp_path, precision="32-true")
+        finals.append([e.meta["final_return"] for e in ledger.entries(root)])
+    assert finals == [[400.0], [650.0]]
+    assert sorted(p.name for p in dest.parent.iterdir()) == ["seed_1"]  # the replaced entry is gone
+    # what a kill between the two renames (or inside a write) leaves is never read as an entry
+    for leftover in ("seed_1.old", "seed_1.tmp"):
+        (dest.parent / leftover).mkdir()
+        (dest.parent / leftover / ledger.RUN_JSON).write_text((dest / ledger.RUN_JSON).read_text())
+    assert [e.path for e in ledger.entries(root)] == [dest]

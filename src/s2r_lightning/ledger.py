@@ -237,9 +237,14 @@ def record(run_dir: Path, root: Path, key: Key, *, command: list[str], overrides
         trimmed = {k: {f: v[f] for f in GENERALISATION_KEYS if f in v} for k, v in generalisation.items()}
         (tmp / GENERALISATION_JSON).write_text(json.dumps(trimmed, indent=1, sort_keys=True) + "\n")
     (tmp / RUN_JSON).write_text(json.dumps(meta, indent=1, sort_keys=True) + "\n")
-    if dest.exists():
-        shutil.rmtree(dest)
-    tmp.rename(dest)
+    if dest.exists():  # renamed aside first: a kill while deleting it must not leave half an entry
+        old = dest.with_name(dest.name + ".old")
+        shutil.rmtree(old, ignore_errors=True)
+        dest.rename(old)
+        tmp.rename(dest)
+        shutil.rmtree(old)
+    else:
+        tmp.rename(dest)
     return dest
 
 
@@ -247,8 +252,8 @@ def entries(root: Path) -> list[Entry]:
     """Every entry under `root` (folders holding run.json), sorted by path."""
     out = []
     for meta_path in sorted(Path(root).rglob(RUN_JSON)):
-        if meta_path.parent.name.endswith(".tmp"):
-            continue  # a write a kill interrupted
+        if meta_path.parent.name.endswith((".tmp", ".old")):
+            continue  # a write a kill interrupted, or the entry it replaces
         meta = json.loads(meta_path.read_text())
         out.append(Entry(meta_path.parent, meta, eval_rows(meta_path.parent / "eval.csv")))
     return out
