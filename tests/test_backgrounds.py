@@ -59,6 +59,7 @@ def test_builtin_photos_are_disjoint_and_load() -> None:
 )
 def test_distractor_changes_only_background_pixels(task: str, kind: str) -> None:
     plain = make_env(task, seed=0, image_size=SIZE)
+    plain.physics.model.vis.quality.offsamples = 0  # as a distracted env renders: no multisampling
     distracted = make_env(task, seed=0, image_size=SIZE, background=BackgroundSpec(kind))
     source = make_background(BackgroundSpec(kind), SIZE, seed=0)  # the env's twin source
     pairs = [(plain.reset(), distracted.reset())]
@@ -74,6 +75,23 @@ def test_distractor_changes_only_background_pixels(task: str, kind: str) -> None
             np.testing.assert_array_equal(_newest(a)[~mask], _newest(b)[~mask])
             np.testing.assert_array_equal(_newest(b)[mask], source.frame[mask])
             assert (_newest(a)[mask] != _newest(b)[mask]).any(axis=-1).mean() > 0.5
+
+
+@pytest.mark.parametrize("kind", ["image", "video"])
+def test_a_background_leaves_no_outline_of_the_default_scene(kind: str) -> None:
+    """The default setting renders as the suite does (multisampled); a distracted env's agent
+    pixels are the scene's own colours, unblended with the default sky and floor it replaces."""
+    default = make_env("cartpole_swingup", seed=0, image_size=SIZE)
+    distracted = make_env("cartpole_swingup", seed=0, image_size=SIZE, background=BackgroundSpec(kind))
+    assert default.physics.model.vis.quality.offsamples == 4
+    a, b = default.reset(), distracted.reset()
+    for action in _actions(2, default.action_shape[0]):
+        a, b = default.step(action), distracted.step(action)
+    agent = ~_mask(default.physics)
+    edge = agent & ~(np.roll(agent, 1, 0) & np.roll(agent, -1, 0) & np.roll(agent, 1, 1) & np.roll(agent, -1, 1))
+    blended = (_newest(a) != _newest(b)).any(axis=-1)
+    # multisampled, the agent's edge pixels mix in the default scene's colours; inside it none do
+    assert blended[edge].mean() > 0.2 and not blended[agent & ~edge].any()
 
 
 def test_rgb_render_unchanged_by_segmentation_render() -> None:

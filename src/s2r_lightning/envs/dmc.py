@@ -136,7 +136,8 @@ class DMCEnv:
     """One dm_control task seen through pixels (or state), with action repeat and frame stack.
 
     Build it with make_env(). Every policy step renders once, after the last repeated physics
-    step; with a background, a segmentation render adds the exact background mask.
+    step; with a background, a segmentation render adds the exact background mask (and the RGB
+    render is not multisampled, so the two agree at the agent's edges).
 
     Attributes:
         observation_shape: (frame_stack * 3, H, W) uint8 pixels, or (D,) float32 state.
@@ -339,6 +340,12 @@ def make_env(
             f"image_size={image_size} (agent.image_size, else env.image_size) is invalid for {domain}: MuJoCo's "
             f"offscreen framebuffer is {buffer.offwidth}x{buffer.offheight}; allowed: an integer in 16..{largest}"
         )
+    if source is not None:
+        # MuJoCo multisamples its RGB render (vis.quality.offsamples, 4 in the suite) and never its
+        # segmentation render: an edge pixel the mask gives the agent would keep a blend with the
+        # default sky or floor, a faint outline of the default scene on every background. Without
+        # multisampling each pixel is the scene's own colour or the background's.
+        env.physics.model.vis.quality.offsamples = 0  # before the first render creates the GL context
     config = {
         "from_pixels": bool(from_pixels),
         "image_size": int(image_size),
