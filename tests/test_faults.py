@@ -309,6 +309,30 @@ def test_resume_truncates_a_damaged_metrics_tail(finished: Path, tmp_path: Path)
     assert evals(run_dir) == evals(finished) and [s for s, _ in evals(run_dir)] == ["0", "80", "160"]
 
 
+def test_an_evaluation_written_after_its_checkpoint_is_redone_once(finished: Path, tmp_path: Path) -> None:
+    """A stop inside the final evaluation leaves a checkpoint whose last evaluation is the one
+    before; the resume redoes it, writes its row and, making no update, saves no new checkpoint.
+    Every later resume redoes it again: eval.csv must not keep the earlier row beside it."""
+    import csv
+
+    run_dir = _copy_run(finished, tmp_path / "run")
+    ckpts = run_dir / "checkpoints"
+    ckpt = torch.load(ckpts / "step_000000080.ckpt", map_location="cpu", weights_only=False)
+    states = [v for v in ckpt["callbacks"].values() if isinstance(v, dict) and "last_eval_step" in v]
+    assert len(states) == 1 and states[0]["last_eval_step"] == 80
+    states[0]["last_eval_step"], states[0]["history"] = 0, states[0]["history"][:1]  # saved before its evaluation
+    (ckpts / "last.ckpt").unlink()
+    (ckpts / "step_000000160.ckpt").unlink()
+    torch.save(ckpt, ckpts / "last.ckpt")
+    eval_csv = run_dir / "eval.csv"
+    rows = eval_csv.read_text().splitlines(keepends=True)
+    eval_csv.write_text("".join(rows[:3]))  # 0 and 80: the row at 80 was written after the save
+    proc = cli(run_dir, "resume=last", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    with eval_csv.open(newline="") as f:
+        assert [r["env_step"] for r in csv.DictReader(f)] == ["0", "80", "160"]
+
+
 def test_read_vouched_rows_stops_at_the_first_damaged_row(tmp_path: Path) -> None:
     from s2r_lightning.loggers import read_vouched_rows
 

@@ -60,8 +60,9 @@ def _start(cfg: DictConfig) -> rundir.Start:
 RESUME_KEYS = ("seed", "task", "agent", "setting", "env", "replay", "trainer.devices", "trainer.num_nodes")
 
 
-def _resume_state(cfg: DictConfig, ckpt_path: Path) -> int:
-    """Check the checkpoint was made by this config; return its env step (total over ranks)."""
+def _resume_state(cfg: DictConfig, ckpt_path: Path) -> tuple[int, int | None]:
+    """Check the checkpoint was made by this config; return (its env step, total over ranks; the
+    env step of the last evaluation it holds, None for a checkpoint without evaluation state)."""
     import torch
 
     # rundir.decide_start chose it only if it loads as this project's checkpoint
@@ -86,7 +87,8 @@ def _resume_state(cfg: DictConfig, ckpt_path: Path) -> int:
         shown = "; ".join(diffs[:6]) + ("; ..." if len(diffs) > 6 else "")
         raise ConfigError(f"resume: the checkpoint was made with another config ({shown}); allowed: the same config, or allow_config_change=true")
     c = ckpt["counters"]
-    return int(c["env_steps"]) * int(c.get("world_size", 1))
+    evals = [v for v in ckpt.get("callbacks", {}).values() if isinstance(v, dict) and "last_eval_step" in v]
+    return int(c["env_steps"]) * int(c.get("world_size", 1)), (int(evals[0]["last_eval_step"]) if evals else None)
 
 
 def _check_resume_layout(ckpt_path: Path, module: Any, replay_layout: dict[str, Any]) -> None:
@@ -295,7 +297,7 @@ def _train(cfg: DictConfig, early: EarlySignals, extra_callbacks: list[L.Callbac
     absl_logging.set_verbosity(absl_logging.WARNING)
     start = _start(cfg)
     ckpt_path = start.checkpoint
-    resume_step = _resume_state(cfg, ckpt_path) if ckpt_path is not None else None
+    resume_step, resume_eval = _resume_state(cfg, ckpt_path) if ckpt_path is not None else (None, None)
     L.seed_everything(int(cfg.seed), workers=False, verbose=False)
     # Built before the run directory exists: a bad task or background source leaves nothing behind.
     try:
@@ -371,7 +373,9 @@ def _train(cfg: DictConfig, early: EarlySignals, extra_callbacks: list[L.Callbac
         if ckpt_path is None:
             rundir.write_text(run_dir, "config.yaml", build.resolved_yaml(cfg))
         elif resume_step is not None:
-            evaluation.truncate_csv(resume_step)  # rows a killed process wrote after its checkpoint
+            # rows a killed process wrote after its checkpoint, and the row of an evaluation that a
+            # resume redid after a stop inside it without saving again (no update): redone again now
+            evaluation.truncate_csv(resume_step if resume_eval is None else min(resume_step, resume_eval))
             changed = rundir.refresh_config(run_dir, build.resolved_yaml(cfg), resume_step)
             if changed:
                 print(f"note: {changed}", flush=True)
