@@ -300,7 +300,7 @@ def _ledger_rates(results: Path) -> dict[tuple[str, str], tuple[int, dict[tuple[
     out: dict[tuple[str, str], tuple[int, dict[tuple[str, str, tuple[str, ...]], dict[str, float]]]] = {}
     for e in ledger.entries(results):
         m = e.meta
-        if m.get("source") != "run" or not m.get("env_steps_per_s"):
+        if m.get("source") != "run" or not m.get("env_steps_per_s") or ledger.other_machines(m):
             continue
         cpu = m.get("machine", {}).get("cpu", {})
         key = (str(m.get("setting", "default")), str(m.get("task")))
@@ -498,6 +498,7 @@ class Campaign:
         self.code: Path | None = None
         self.head = ""
         self.evaluating: dict[str, int] = {}  # job name -> pid of its `generalise` evaluation
+        self.machine = ledger.machine_token(ledger.machine())  # recorded with each segment
 
     def _write_state(self) -> None:
         live = [j for j in self.jobs if j.proc is not None and j.proc.poll() is None]
@@ -600,8 +601,8 @@ class Campaign:
             print(f"[campaign] {job.name}: {lost} pause(s) after its last checkpoint dropped (that time was lost "
                   "with the segment's tail)", flush=True)
         with (run_dir.parent / f"{run_dir.name}.commits").open("a") as f:  # one line per segment
-            # its code, how many jobs shared the cores, and where it started
-            f.write(f"{self.head} {self.slots} {checkpoint_step(run_dir)}\n")
+            # its code, how many jobs shared the cores, where it started, and on what machine
+            f.write(f"{self.head} {self.slots} {checkpoint_step(run_dir)} {self.machine}\n")
         at = f"from its checkpoint at env step {checkpoint_step(run_dir)}" if how == "resume" else "from env step 0"
         print(f"[{how}] {job.name} ({precision}) {at} -> {run_dir}", flush=True)
         job.proc = start(cmd, run_dir, cwd=REPO, env=env, append=True, start_new_session=True,
@@ -628,7 +629,9 @@ class Campaign:
                                  paused_s=paused_seconds(job.run_dir), generalisation=generalisation,
                                  extra={"git_commit": commits[-1], "git_commits": list(dict.fromkeys(commits)),
                                         # the cores were shared this many ways: in the last segment, in each
-                                        "jobs_at_a_time": self.slots, "jobs_at_a_time_per_segment": shared})
+                                        "jobs_at_a_time": self.slots, "jobs_at_a_time_per_segment": shared,
+                                        # a run resumed elsewhere: its wall time and rates mix machines
+                                        "machines_per_segment": segment_machines(job.run_dir)})
             job.state = "finished"
             final = ledger.entries(dest)[0].meta["final_return"]
             print(f"[done] {job.name}: {final:.1f} at {job.reached} env steps ({minutes:.1f} min) -> {dest}", flush=True)
@@ -841,9 +844,15 @@ def _runs(pid: int, marker: str) -> bool:
 def segments(run_dir: Path) -> tuple[list[str], list[int | None]]:
     """(the commit of each training segment of `run_dir`, the jobs that ran at a time in each: None
     where the line predates that record), from `<run_dir>.commits` (one `<commit> [<jobs>
-    [<env step it started from>]]` line per start or resume)."""
+    [<env step it started from> [<machine>]]]` line per start or resume)."""
     lines = _segment_lines(run_dir)
     return [ln[0] for ln in lines], [_int_at(ln, 1) for ln in lines]
+
+
+def segment_machines(run_dir: Path) -> list[str | None]:
+    """The machine (`ledger.machine_token`) each training segment of `run_dir` ran on, from the
+    fourth field of its `.commits` lines: None where a line predates that record."""
+    return [ln[3] if len(ln) > 3 else None for ln in _segment_lines(run_dir)]
 
 
 def _segment_lines(run_dir: Path) -> list[list[str]]:

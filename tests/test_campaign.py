@@ -191,7 +191,9 @@ def test_kill_9_resumes_and_the_ledger_gets_every_job(tmp_path: Path) -> None:
     first_entry = next(e for e in entries if e.key.seed == 1)
     assert first_entry.meta["git_commits"] == [head] and first_entry.meta["git_commit"] == head
     lines = (first.parent / "seed_1.commits").read_text().splitlines()
-    assert lines[0] == f"{head} 1 0" and lines[1].startswith(f"{head} 1 ") and int(lines[1].split()[2]) == newest
+    here = ledger.machine_token(ledger.machine())
+    assert lines[0] == f"{head} 1 0 {here}" and lines[1].startswith(f"{head} 1 ") and int(lines[1].split()[2]) == newest
+    assert first_entry.meta["machines_per_segment"] == [here, here] and ledger.other_machines(first_entry.meta) == 0
     assert first_entry.meta["jobs_at_a_time_per_segment"] == [1, 1]
 
     # a third start finds everything in the ledger and trains nothing
@@ -363,6 +365,26 @@ def test_each_segment_records_how_many_jobs_shared_the_cores(tmp_path: Path) -> 
     assert cp.segments(run_dir) == ([], [])
     (tmp_path / "seed_1.commits").write_text("aaa\nbbb 1\n\nbbb 2\n")  # a line from before the count was kept
     assert cp.segments(run_dir) == (["aaa", "bbb", "bbb"], [None, 1, 2])
+    assert cp.segment_machines(run_dir) == [None, None, None]
+    (tmp_path / "seed_1.commits").write_text("aaa 1 0\nbbb 1 10400 AMD_EPYC/avx2\n")
+    assert cp.segment_machines(run_dir) == [None, "AMD_EPYC/avx2"]
+
+
+def test_a_run_trained_on_several_machines_says_so() -> None:
+    epyc = {"cpu": {"model": "AMD EPYC", "flags": ["avx2"]}}
+    spr = {"cpu": {"model": "Intel(R) Xeon(R) Platinum", "flags": ["avx512f", "amx_bf16"]}, "gpu": "NVIDIA H100 80GB HBM3"}
+    assert ledger.machine_token(epyc) == "AMD_EPYC/avx2"
+    assert ledger.machine_token(spr) == "Intel(R)_Xeon(R)_Platinum/amx_bf16,avx512f/NVIDIA_H100_80GB_HBM3"
+    assert ledger.machine_token({"cpu": {"model": "X", "flags": []}}) == "X/-"
+    assert ledger.other_machines({"machine": epyc}) == 0  # recorded before segments named machines
+    assert ledger.other_machines({"machine": epyc, "machines_per_segment": [None, "AMD_EPYC/avx2"]}) == 0
+    meta = {"machine": epyc, "machines_per_segment": [ledger.machine_token(spr), "AMD_EPYC/avx2", ledger.machine_token(spr)]}
+    assert ledger.other_machines(meta) == 1
+    from s2r_lightning.report import RunRecord, runs_lines
+
+    row = runs_lines([RunRecord(path=Path("x"), task="cartpole_swingup", agent="rad", setting="default", seed=1, action_repeat=8,
+                                precision="32-true", source="run", date="2026-12-25", meta=meta)])[-1]
+    assert "| AMD EPYC (+1 other) |" in row
 
 
 def test_a_job_s_pace_comes_from_its_segments_run_as_the_campaign_now_runs(tmp_path: Path) -> None:
@@ -451,6 +473,11 @@ def test_with_a_deadline_the_first_job_expected_to_finish_goes_first(tmp_path: P
 
     entry(1, 10.0, here)                                       # 100k env steps here: ~2.8 h
     entry(2, 100.0, {"model": "Some CPU", "flags": ["avx2", "avx512f"]})  # another CPU class: not counted
+    entry(7, 1000.0, here)  # recorded here, trained mostly on a faster machine: its rate is not this CPU's
+    mixed = ledger.Key("cartpole_swingup", "rad", 7).folder(results, "32-true") / "run.json"
+    meta = json.loads(mixed.read_text())
+    meta["machines_per_segment"] = ["Fast_CPU/avx512_bf16", None, ledger.machine_token({"cpu": here})]
+    mixed.write_text(json.dumps(meta))
     rad5, s2r2 = job("rad", 5), job("s2r", 2)
     assert cp.expected_seconds(rad5, root, results, here) == pytest.approx(100_000 / 10.0 * cp.FIT_MARGIN)
     assert cp.expected_seconds(s2r2, root, results, here) is None  # no rate known: counts as fitting

@@ -119,6 +119,26 @@ def machine() -> dict[str, Any]:
     return info
 
 
+def machine_token(info: dict[str, Any]) -> str:
+    """`machine()`'s CPU model, bf16-relevant flags and GPU as one token without whitespace: what
+    a campaign records for each training segment, and what tells two machines apart."""
+    cpu = info.get("cpu", {})
+    parts = [str(cpu.get("model", "unknown")), ",".join(sorted(cpu.get("flags", []))) or "-"]
+    if info.get("gpu"):
+        parts.append(str(info["gpu"]))
+    return "_".join("/".join(parts).split())
+
+
+def other_machines(meta: dict[str, Any]) -> int:
+    """How many machines other than the recording one (`machine`) trained segments of the run
+    (`machines_per_segment`; segments without a record are not counted): its wall time and rates
+    then mix machines."""
+    if not meta.get("machine"):
+        return 0
+    here = machine_token(meta["machine"])
+    return len({m for m in meta.get("machines_per_segment") or [] if m is not None and m != here})
+
+
 def csv_rows(path: Path) -> list[dict[str, Any]]:
     """A CSV file's rows as dicts ([] when there is no file)."""
     if not path.is_file():

@@ -479,6 +479,8 @@ def runs_lines(runs: list[RunRecord]) -> list[str]:
     """Per ledger run: where its numbers come from, machine, date, the jobs that shared the machine,
     wall time, env steps/s over it and while learning (evaluations, pauses and interference left
     out, where recorded)."""
+    from s2r_lightning import ledger
+
     lines = ["| task / agent / setting | seed | precision | source | env steps | date | machine | jobs on the cores "
              "| wall min | env steps/s | learning env steps/s |",
              "|---|---|---|---|---|---|---|---|---|---|---|"]
@@ -492,6 +494,8 @@ def runs_lines(runs: list[RunRecord]) -> list[str]:
         flags = cpu.get("flags", [])
         native = " (AMX)" if "amx_bf16" in flags else " (AVX512-BF16)" if "avx512_bf16" in flags else ""
         where = mach.get("gpu") or f"{cpu.get('model', '?')}{native}"
+        if others := ledger.other_machines(m):  # resumed elsewhere: the wall time and rates mix them
+            where += f" (+{others} other)"
         wall = f"{m['wall_s'] / 60:.0f}" if m.get("wall_s") else "-"
         rate = f"{m['env_steps_per_s']:.1f}" if m.get("env_steps_per_s") else "-"
         learning = f"{m['learning_env_steps_per_s']:.1f}" if m.get("learning_env_steps_per_s") else "-"
