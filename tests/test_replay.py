@@ -279,6 +279,29 @@ def test_memmap_ignores_writes_after_checkpoint(tmp_path) -> None:
     assert_matches(resumed, ref, ids, resumed._gather(ids))
 
 
+def test_memmap_a_write_killed_halfway_leaves_its_slot_untrusted(tmp_path) -> None:
+    rng = np.random.default_rng(6)
+    kw = dict(capacity=30, frame_shape=FRAME, action_dim=2, frame_stack=3, storage="memmap",
+              directory=tmp_path / "rb")
+    buf, ref = FrameReplayBuffer(**kw), NaiveReference(3, 1, 0.99)
+    feed(random_stream(rng, 30, 2), buf, ref)
+    buf.flush()
+    state = buf.state_dict()
+    t = state["t"]
+    assert t > 30  # wrapped: the next write's position holds slot t - 30, still in the buffer
+    # the process dies inside the next write: its frame is on disk, its action never arrives
+    with pytest.raises(RuntimeError):
+        buf._storage.write(t % 30, t, np.full(FRAME, 255, np.uint8), np.zeros(5, np.float32))
+    buf.flush()
+    del buf
+    resumed = FrameReplayBuffer(**kw)
+    resumed.load_state_dict(state)
+    assert resumed._floor == t - 29  # the half-written slot is no longer the old one
+    ids = resumed._valid_transitions()
+    assert len(ids) > 0
+    assert_matches(resumed, ref, ids, resumed._gather(ids))
+
+
 def test_state_observations() -> None:
     buf = FrameReplayBuffer(
         capacity=20, frame_shape=(5,), action_dim=1, frame_stack=1, frame_dtype=np.float32

@@ -160,6 +160,9 @@ class SlotStorage:
 
         A plain (synchronous) copy: the env may reuse its frame buffer as soon as this returns.
         """
+        # Uncommitted first: a memmap file left by a kill inside this write must not show the old
+        # slot's id over the new slot's bytes (a resume trusts a slot whose id still names it).
+        self.slot_ids[pos] = -1
         self.frames[pos].copy_(torch.from_numpy(np.ascontiguousarray(frame)))
         if action is None:
             self.actions[pos].zero_()
