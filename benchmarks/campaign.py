@@ -8,7 +8,8 @@
 `run` goes down the plan: a job already in the ledger is skipped; an unfinished one is resumed
 from its run directory (`resume=auto`: the newest loadable checkpoint); otherwise it is started.
 A finished run is written into the ledger (s2r_lightning.ledger) and, with `--commit`, committed
-on its own (only its ledger folder). SIGTERM / Ctrl+C stop cleanly: each running job is sent
+on its own (only its ledger folder); a start with `--commit` first commits the campaign entries
+an earlier start recorded and did not commit (a failed commit, a kill in between). SIGTERM / Ctrl+C stop cleanly: each running job is sent
 SIGTERM, checkpoints and exits, and the campaign exits after them. The jobs also get SIGTERM if
 the campaign itself dies (kill -9), so a restart finds their run directories free (a job
 that was paused when its campaign died is continued by the restart, so it can checkpoint and
@@ -354,29 +355,31 @@ def ledger_rate(job: Job, precision: str, results: Path, cpu: dict[str, Any]) ->
     return None
 
 
-def expected_seconds(job: Job, root: Path, results: Path, cpu: dict[str, Any], jobs: int = 1) -> float | None:
-    """Seconds `job` still needs on this machine (CPU `cpu`) with `jobs` jobs at a time: the env
-    steps after its newest checkpoint at its own recent training rate (`pace`, from its segments
-    that ran `jobs` at a time where recorded) when it has trained here, else at the
+def expected_seconds(job: Job, root: Path, results: Path, cpu: dict[str, Any], jobs: int = 1,
+                     machine: str | None = None) -> float | None:
+    """Seconds `job` still needs on this machine (CPU `cpu`, `ledger.machine_token` `machine`) with
+    `jobs` jobs at a time: the env steps after its newest checkpoint at its own recent training
+    rate (`pace`, from its segments that ran `jobs` at a time on `machine` where recorded) when it
+    has trained here, else at the
     ledger's rate for it on this CPU class (`ledger_rate`), times FIT_MARGIN; None when neither
     is known."""
     run_dir, precision = choose_run_dir(root, job)
     left = max(0, job.steps - checkpoint_step(run_dir)) if run_dir.is_dir() else job.steps
-    rate = pace(run_dir, job.steps, jobs).get("env_steps_per_s") if run_dir.is_dir() else None
+    rate = pace(run_dir, job.steps, jobs, machine).get("env_steps_per_s") if run_dir.is_dir() else None
     if rate is None:
         rate = ledger_rate(job, precision, results, cpu)
     return None if not rate else left / rate * FIT_MARGIN
 
 
 def fitting_first(jobs: list[Job], root: Path, results: Path, seconds_left: float | None,
-                  cpu: dict[str, Any], slots: int = 1) -> tuple[list[Job], list[tuple[Job, float]]]:
+                  cpu: dict[str, Any], slots: int = 1, machine: str | None = None) -> tuple[list[Job], list[tuple[Job, float]]]:
     """(`jobs` with those expected to finish within `seconds_left` first, plan order kept within
     each part; the (job, expected seconds) put back). No deadline: `jobs` unchanged."""
     if seconds_left is None:
         return jobs, []
     fits, later = [], []
     for j in jobs:
-        need = expected_seconds(j, root, results, cpu, slots)
+        need = expected_seconds(j, root, results, cpu, slots, machine)
         (fits if need is None or need <= seconds_left else later).append((j, need))
     return [j for j, _ in fits] + [j for j, _ in later], [(j, n) for j, n in later if n is not None]
 
@@ -425,6 +428,7 @@ def commit_folder(dest: Path, msg: str) -> bool:
     """git-commit `dest` (a ledger folder inside the repository) alone, with `msg`; False (and a
     warning) when git refused. A folder staged by a failed commit is unstaged again, so it never
     rides along in someone's unrelated commit; the next campaign start commits it."""
+    dest = Path(dest).resolve()
     rel = dest.relative_to(REPO) if dest.is_relative_to(REPO) else None
     if rel is None:
         return False
@@ -490,7 +494,7 @@ def command(job: Job, run_dir: Path, precision: str) -> list[str]:
 class Campaign:
     def __init__(self, jobs: list[Job], root: Path, results: Path, jobs_at_a_time: int, commit: bool,
                  stop_after_s: float | None = None) -> None:
-        self.jobs, self.root, self.results = jobs, root, results
+        self.jobs, self.root, self.results = jobs, root, Path(results).resolve()  # compared with REPO
         self.slots = max(1, jobs_at_a_time)
         self.commit = commit
         self.stopping = False
@@ -582,7 +586,7 @@ class Campaign:
         from s2r_lightning.machine import cpu_info
 
         left = None if self.deadline is None else self.deadline - time.monotonic()
-        order, later = fitting_first(pending, self.root, self.results, left, cpu_info(), self.slots)
+        order, later = fitting_first(pending, self.root, self.results, left, cpu_info(), self.slots, self.machine)
         if later and order[0] is not pending[0] and left is not None:
             passed = ", ".join(f"{j.name} (~{n / 3600:.1f} h)" for j, n in later if j in pending[:pending.index(order[0])])
             print(f"[campaign] {left / 3600:.1f} h left before --stop-after: {order[0].name} first; passed over, "
@@ -657,10 +661,13 @@ class Campaign:
         failed, or it was killed in between), one commit each, as `_commit` would have."""
         for folder in uncommitted_entries(self.results):
             m = ledger.entries(folder)[0].meta
-            label = m["agent"] + (f"+{m['variant']}" if m.get("variant") else "")
-            commit_folder(folder, f"results: {label} {m['task']} seed {m['seed']} ({m['precision']}): "
-                                  f"{float(m['final_return']):.0f} at {m['env_steps']} env steps "
-                                  "(recorded by an earlier campaign start)")
+            if m.get("source") != "run":  # a transcribed entry is its author's to commit
+                continue
+            label = f"{m.get('agent', '?')}" + (f"+{m['variant']}" if m.get("variant") else "")
+            final = m.get("final_return")
+            commit_folder(folder, f"results: {label} {m.get('task', '?')} seed {m.get('seed', '?')} "
+                                  f"({m.get('precision', '?')}): {'?' if final is None else f'{float(final):.0f}'} "
+                                  f"at {m.get('env_steps', '?')} env steps (recorded earlier, committed by a later start)")
 
     def _claim_root(self) -> None:
         """One campaign per root: refuse while another one runs; after one that died, let its jobs
@@ -771,17 +778,17 @@ def live_run_dirs(root: Path) -> set[str]:
 PACE_WINDOW = 10_000
 
 
-def pace(run_dir: Path, budget: int, jobs: int | None = None) -> dict[str, Any]:
+def pace(run_dir: Path, budget: int, jobs: int | None = None, machine: str | None = None) -> dict[str, Any]:
     """The run's last evaluation; its undisturbed training rate (`ledger.learning_rate` over its
     last PACE_WINDOW env steps of learning; with `jobs`, of the segments that ran that many jobs at
-    a time where they are recorded); the hours to `budget` env steps at that rate (evaluations not
-    included)."""
+    a time, and on `machine` if given, where they are recorded); the hours to `budget` env steps at
+    that rate (evaluations not included)."""
     out: dict[str, Any] = {}
     evals = ledger.eval_rows(run_dir / "eval.csv")
     if evals:
         out["last_eval"] = {"env_step": int(float(evals[-1]["env_step"])),
                             "return": round(float(evals[-1]["return_mean"]), 1)}
-    spans = spans_with(run_dir, jobs) if jobs is not None else None
+    spans = spans_with(run_dir, jobs, machine) if jobs is not None else None
     rate = ledger.learning_rate(run_dir / "metrics.csv", PACE_WINDOW, spans=spans)
     if rate is not None:
         out["env_steps_per_s"] = round(rate, 2)
@@ -864,11 +871,12 @@ def _int_at(tokens: list[str], i: int) -> int | None:
     return int(tokens[i]) if len(tokens) > i and tokens[i].isdigit() else None
 
 
-def spans_with(run_dir: Path, jobs: int) -> list[tuple[float, float]] | None:
+def spans_with(run_dir: Path, jobs: int, machine: str | None = None) -> list[tuple[float, float]] | None:
     """The env-step spans of `run_dir`'s segments that ran `jobs` jobs at a time ((start, next
-    segment's start]), so a rate comes from rows trained as the campaign now runs ([] when none
-    did: the ledger's rate is the better guess); None when no segment records both its job count
-    and its start (every row counts then)."""
+    segment's start]), and on `machine` (`ledger.machine_token`) if given (a segment without a
+    machine record counts), so a rate comes from rows trained as the campaign now runs ([] when
+    none did: the ledger's rate is the better guess); None when no segment records both its job
+    count and its start (every row counts then)."""
     lines = _segment_lines(run_dir)
     starts = [_int_at(ln, 2) for ln in lines]
     if not any(s is not None and _int_at(ln, 1) is not None for ln, s in zip(lines, starts, strict=True)):
@@ -876,7 +884,7 @@ def spans_with(run_dir: Path, jobs: int) -> list[tuple[float, float]] | None:
     spans = []
     for i, ln in enumerate(lines):
         start = starts[i]
-        if start is None or _int_at(ln, 1) != jobs:
+        if start is None or _int_at(ln, 1) != jobs or (machine is not None and len(ln) > 3 and ln[3] != machine):
             continue
         nxt = next((s for s in starts[i + 1:] if s is not None), None)
         spans.append((float(start), float(nxt) if nxt is not None else float("inf")))

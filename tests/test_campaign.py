@@ -399,7 +399,10 @@ def test_a_job_s_pace_comes_from_its_segments_run_as_the_campaign_now_runs(tmp_p
     commits = tmp_path / "seed_1.commits"
     commits.write_text("aaa\nbbb\n")  # older lines: nothing known, every row counts
     assert cp.spans_with(run_dir, 1) is None
+    commits.write_text("aaa 1 0 M1\nbbb 2 10400 M1\nbbb 1 12800 M2\n")  # resumed on another machine
+    assert cp.spans_with(run_dir, 1, "M1") == [(0.0, 10400.0)] and cp.spans_with(run_dir, 1, "M2") == [(12800.0, float("inf"))]
     commits.write_text("aaa 1 0\nbbb 2 10400\nbbb 1 12800\n")
+    assert cp.spans_with(run_dir, 1, "M1") == cp.spans_with(run_dir, 1)  # segments with no machine record count
     assert cp.spans_with(run_dir, 1) == [(0.0, 10400.0), (12800.0, float("inf"))]
     assert cp.spans_with(run_dir, 2) == [(10400.0, 12800.0)]
     assert cp.spans_with(run_dir, 3) == []
@@ -531,9 +534,9 @@ def _git(repo: Path, *args: str) -> str:
     return subprocess.run(["git", "-C", str(repo), *args], capture_output=True, text=True, check=True).stdout
 
 
-def _fake_entry(folder: Path, seed: int, final: float) -> Path:
+def _fake_entry(folder: Path, seed: int, final: float, source: str = "run") -> Path:
     folder.mkdir(parents=True)
-    meta = {"task": "cartpole_swingup", "agent": "s2r", "variant": "shared_crop", "seed": seed,
+    meta = {"source": source, "task": "cartpole_swingup", "agent": "s2r", "variant": "shared_crop", "seed": seed,
             "precision": "32-true", "final_return": final, "env_steps": 100000}
     (folder / ledger.RUN_JSON).write_text(json.dumps(meta))
     (folder / "eval.csv").write_text(f"env_step,updates,episodes,return_mean\n100000,12000,100,{final}\n")
@@ -563,15 +566,17 @@ def test_a_recorded_run_left_uncommitted_is_committed_by_the_next_start(tmp_path
     hook.unlink()
     killed = _fake_entry(group / "seed_2", 2, 701.0)  # recorded, then the campaign died
     _fake_entry(group / "seed_3.tmp", 3, 1.0)  # a write a kill interrupted: not an entry
+    typed = _fake_entry(group / "seed_4", 4, 500.0, source="transcribed")  # its author's to commit
     (repo / "notes.txt").write_text("the user's own file\n")
-    assert camp.uncommitted_entries(results) == [refused, killed]
+    assert camp.uncommitted_entries(results) == [refused, killed, typed]
     assert camp.uncommitted_entries(tmp_path / "elsewhere") == []  # outside the repository
 
-    camp.Campaign([], tmp_path / "root", results, 1, True)._commit_leftovers()
+    monkeypatch.chdir(repo)  # a relative --results is the same ledger
+    camp.Campaign([], tmp_path / "root", Path("benchmarks/results"), 1, True)._commit_leftovers()
     subjects = _git(repo, "log", "--format=%s").splitlines()
     assert subjects[:2] == [
-        "results: s2r+shared_crop cartpole_swingup seed 2 (32-true): 701 at 100000 env steps (recorded by an earlier campaign start)",
-        "results: s2r+shared_crop cartpole_swingup seed 1 (32-true): 612 at 100000 env steps (recorded by an earlier campaign start)",
+        "results: s2r+shared_crop cartpole_swingup seed 2 (32-true): 701 at 100000 env steps (recorded earlier, committed by a later start)",
+        "results: s2r+shared_crop cartpole_swingup seed 1 (32-true): 612 at 100000 env steps (recorded earlier, committed by a later start)",
     ]
     for rev, seed in (("HEAD", 2), ("HEAD~1", 1)):  # one commit per entry, holding only its folder
         files = _git(repo, "show", "--name-only", "--format=", rev).split()
@@ -579,5 +584,7 @@ def test_a_recorded_run_left_uncommitted_is_committed_by_the_next_start(tmp_path
     left = sorted(line[3:] for line in _git(repo, "status", "--porcelain", "--untracked-files=all").splitlines())
     assert left == ["benchmarks/results/cartpole_swingup/s2r+shared_crop/default/32-true/seed_3.tmp/eval.csv",
                     "benchmarks/results/cartpole_swingup/s2r+shared_crop/default/32-true/seed_3.tmp/run.json",
+                    "benchmarks/results/cartpole_swingup/s2r+shared_crop/default/32-true/seed_4/eval.csv",
+                    "benchmarks/results/cartpole_swingup/s2r+shared_crop/default/32-true/seed_4/run.json",
                     "notes.txt"]
-    assert camp.uncommitted_entries(results) == []
+    assert camp.uncommitted_entries(results) == [typed]

@@ -266,7 +266,9 @@ def test_an_entry_keeps_its_config_and_a_group_that_mixes_configs_is_named(tmp_p
     assert lines[0] in (tmp_path / "out" / "report.md").read_text()
 
 
-def test_a_replaced_entry_is_swapped_whole_and_its_leftovers_are_not_entries(tmp_path: Path) -> None:
+def test_a_replaced_entry_is_swapped_whole_and_its_leftovers_are_not_entries(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import shutil
+
     root, run = tmp_path / "results", tmp_path / "run"
     run.mkdir()
     (run / "config.yaml").write_text("steps: 100000\ntask:\n  name: cartpole_swingup\n  action_repeat: 8\nseed: 1\n")
@@ -279,6 +281,19 @@ def test_a_replaced_entry_is_swapped_whole_and_its_leftovers_are_not_entries(tmp
         finals.append([e.meta["final_return"] for e in ledger.entries(root)])
     assert finals == [[400.0], [650.0]]
     assert sorted(p.name for p in dest.parent.iterdir()) == ["seed_1"]  # the replaced entry is gone
+    # killed while deleting the entry it replaces (one file gone): the new entry is already whole
+    def dies_halfway(path: Path, *args: object, **kwargs: object) -> None:
+        if Path(path).is_dir() and not Path(path).name.endswith(".tmp"):
+            (Path(path) / "eval.csv").unlink()
+            raise KeyboardInterrupt
+    (run / "eval.csv").write_text("env_step,updates,episodes,return_mean\n100000,12000,100,700\n")
+    monkeypatch.setattr(ledger.shutil, "rmtree", dies_halfway)
+    with pytest.raises(KeyboardInterrupt):
+        ledger.record(run, root, key, command=["train"], overrides=[], repo=tmp_path, precision="32-true")
+    monkeypatch.undo()
+    [entry] = ledger.entries(root)
+    assert entry.meta["final_return"] == 700.0 and entry.evals
+    shutil.rmtree(dest.parent / "seed_1.old")
     # what a kill between the two renames (or inside a write) leaves is never read as an entry
     for leftover in ("seed_1.old", "seed_1.tmp"):
         (dest.parent / leftover).mkdir()
