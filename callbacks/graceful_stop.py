@@ -1,7 +1,11 @@
 """GracefulStop: on SIGINT / SIGTERM / SIGUSR2 finish the update in progress, checkpoint, and stop cleanly.
 
 A second SIGINT falls through to Python's KeyboardInterrupt. Under DDP the ranks agree on the
-stop at each batch end, so every rank checkpoints the same update.
+stop at each batch end, so every rank checkpoints the same update, and before the first update.
+
+The handlers replace Lightning's (registered when fit starts) from the first callback's
+on_train_start on (`first()`): Lightning's SIGTERM notifier broadcasts from inside the handler,
+which under DDP can meet another collective on the same rank, such as an evaluation's broadcast.
 
 SIGUSR2 is the notice submitit sends `signal_delay_s` before a job's time limit
 (conf/hydra/launcher/slurm.yaml). Its own handler requeues the job and exits at once, which would
@@ -94,6 +98,31 @@ class GracefulStop(L.Callback):
             self.received = self.early.received
             pl_module.stop_requested = True
 
+    def first(self) -> L.Callback:
+        """The callback that puts this one's handlers in place; it goes first in the trainer's list,
+        so they are active during the step-0 (or resume) evaluation, which runs in another
+        callback's on_train_start before this one's."""
+        return _TakeOver(self)
+
+    def take_over(self, trainer: L.Trainer, pl_module: Any) -> None:
+        """Replace the stop-signal handlers (Lightning's, registered when fit starts, and
+        EarlySignals') with this callback's, and agree across ranks on a stop that arrived before."""
+        if not self._previous:
+            for sig in STOP_SIGNALS:
+                self._previous[sig] = signal.getsignal(sig)
+                signal.signal(sig, self._handler)
+        if self.early is not None and self.early.received is not None and self.received is None:
+            self.received = self.early.received  # arrived after setup(): before the first update too
+        if self._any_rank(trainer):
+            pl_module.stop_requested = True  # every rank skips the step-0 evaluation together
+
+    def _any_rank(self, trainer: L.Trainer) -> bool:
+        """Has this rank or another received a stop signal? (collective under DDP)"""
+        stop = self.received is not None
+        if trainer.world_size > 1:
+            stop = trainer.strategy.reduce_boolean_decision(stop, all=False)
+        return stop
+
     def _handler(self, signum: int, frame: FrameType | None) -> None:
         if self.received is not None and signum == signal.SIGINT:
             raise KeyboardInterrupt  # second Ctrl+C: stop now
@@ -122,19 +151,15 @@ class GracefulStop(L.Callback):
         return f"; {signal.Signals(self.received).name} goes on to the handler installed before ours (a requeue)"
 
     def on_train_start(self, trainer: L.Trainer, pl_module: Any) -> None:
-        # Installed after Lightning's handlers (registered when fit starts), chaining to them.
-        for sig in STOP_SIGNALS:
-            self._previous[sig] = signal.getsignal(sig)
-            signal.signal(sig, self._handler)
-        if self.early is not None and self.early.received is not None and self.received is None:
-            # arrived after setup(), during the step-0 evaluation: stop before the first update too
-            self.received = self.early.received
-            pl_module.stop_requested = True
-        if pl_module.stop_requested and self.received is not None:
+        # After the evaluation callback's on_train_start: a signal during that evaluation, on any
+        # rank, stops the run before its first update (the resumed run plays the evaluation first).
+        self.take_over(trainer, pl_module)  # the handlers are in place already when first() ran
+        if pl_module.stop_requested:
             trainer.should_stop = True
             then = self._plan_hand_over()
+            name = signal.Signals(self.received).name if self.received else "a signal on another rank"
             if trainer.is_global_zero:
-                print(f"stopped by {signal.Signals(self.received).name} before the first update (env step "
+                print(f"stopped by {name} before the first update (env step "
                       f"{pl_module.counters.total_env_steps}); nothing new to checkpoint (continue with resume=auto){then}",
                       flush=True)
 
@@ -169,3 +194,13 @@ class GracefulStop(L.Callback):
             self.early.defer(hand_over)  # after Trainer.fit has returned: loggers closed, lock held
         else:
             hand_over()
+
+
+class _TakeOver(L.Callback):
+    """GracefulStop.first(): installs its handlers at the very start of on_train_start."""
+
+    def __init__(self, stop: GracefulStop) -> None:
+        self.stop = stop
+
+    def on_train_start(self, trainer: L.Trainer, pl_module: Any) -> None:
+        self.stop.take_over(trainer, pl_module)

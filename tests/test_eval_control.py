@@ -188,3 +188,44 @@ def test_a_stop_signal_ends_an_evaluation_and_the_resumed_run_plays_it_first(
     train(compose_cfg([*args, f"run_dir={cut}", "resume=last"]))
     assert eval_rows(cut) == eval_rows(straight)
 
+
+
+def test_a_sigterm_in_the_step0_evaluation_reaches_our_handler_only_and_stops_before_any_update(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
+    """SIGTERM in the middle of the evaluation at env step 0: Lightning's own SIGTERM notifier
+    (which broadcasts inside the handler under DDP) never runs, the run stops before its first
+    update with nothing written for that evaluation, and a resume plays it first, as an
+    uninterrupted run does."""
+    import signal
+
+    import lightning as L
+
+    from s2r_lightning.module import SACModule
+
+    args = [*TINY, *STATE, "trainer.deterministic=true"]
+    straight, cut = tmp_path / "straight", tmp_path / "cut"
+    train(compose_cfg([*args, f"run_dir={straight}"]))
+    real, calls, seen = SACModule.act_numpy, [], {}
+
+    def act(self: SACModule, obs: Any, deterministic: bool = False) -> Any:
+        if deterministic and self.counters.total_env_steps == 0:
+            calls.append(1)
+            if len(calls) == 3:
+                os.kill(os.getpid(), signal.SIGTERM)
+        return real(self, obs, deterministic=deterministic)
+
+    class Watch(L.Callback):
+        def on_train_end(self, trainer: L.Trainer, pl_module: Any) -> None:
+            seen["lightning_sigterm"] = trainer.received_sigterm
+            seen["updates"] = int(pl_module.counters.updates)
+
+    monkeypatch.setattr(SACModule, "act_numpy", act)
+    out = train(compose_cfg([*args, f"run_dir={cut}"]), callbacks=[Watch()])
+    assert len(calls) == 3  # the evaluation ended at the signal
+    assert seen == {"lightning_sigterm": False, "updates": 0}
+    assert out["counters"]["env_steps"] == 0
+    assert "stopped by SIGTERM before the first update" in capsys.readouterr().out
+    assert not (cut / "eval.csv").exists() or eval_rows(cut) == []
+    monkeypatch.setattr(SACModule, "act_numpy", real)
+    train(compose_cfg([*args, f"run_dir={cut}", "resume=auto"]))
+    assert eval_rows(cut) == eval_rows(straight)

@@ -21,7 +21,7 @@ from typing import Any
 import pytest
 import torch
 from helpers import TINY, compose_cfg, interrupt_after_first_checkpoint
-from s2r_lightning.callbacks.graceful_stop import EarlySignals, GracefulStop
+from s2r_lightning.callbacks.graceful_stop import STOP_SIGNALS, EarlySignals, GracefulStop
 
 pytestmark = pytest.mark.skipif(not hasattr(signal, "SIGUSR2"), reason="no SIGUSR2 on this platform")
 
@@ -171,3 +171,59 @@ def test_a_signal_during_the_step0_evaluation_stops_before_the_first_update(sig:
         assert log == []
     finally:
         signal.signal(sig, before)
+
+
+class _TwoRanks:
+    """A strategy whose other rank answers `others[i]` to the i-th reduce_boolean_decision."""
+
+    def __init__(self, *others: bool) -> None:
+        self.others, self.calls = others, 0
+
+    def reduce_boolean_decision(self, decision: bool, all: bool = True) -> bool:
+        other = self.others[self.calls]
+        self.calls += 1
+        return (decision and other) if all else (decision or other)
+
+
+@pytest.mark.parametrize("here", [True, False], ids=["this_rank", "other_rank"])
+def test_a_signal_during_the_step0_evaluation_on_one_rank_stops_every_rank_before_the_first_update(here: bool) -> None:
+    """Under DDP a signal on one rank during the step-0 evaluation: every rank stops before its
+    first update (one rank going on into the update's all-reduce alone would hang)."""
+    before = signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    try:
+        early = EarlySignals()
+        early.install()
+        stop = GracefulStop(_Checkpoint([]), early)
+        trainer, pl_module = _fakes()
+        # the other rank's signal, if any, comes during the evaluation too
+        trainer.world_size, trainer.strategy = 2, _TwoRanks(False, not here)
+        stop.setup(trainer, pl_module, "fit")
+        stop.first().on_train_start(trainer, pl_module)  # first in the trainer's list
+        assert signal.getsignal(signal.SIGTERM) == stop._handler and not pl_module.stop_requested
+        if here:
+            os.kill(os.getpid(), signal.SIGTERM)  # during the evaluation, in the next callback
+        stop.on_train_start(trainer, pl_module)
+        assert pl_module.stop_requested and trainer.should_stop
+        assert stop.received == (signal.SIGTERM if here else None)
+        stop.on_train_end(trainer, pl_module)
+        assert signal.getsignal(signal.SIGTERM) == early._handler
+        early.restore()
+    finally:
+        signal.signal(signal.SIGTERM, before)
+
+
+def test_without_a_signal_no_rank_stops_at_the_start() -> None:
+    trainer, pl_module = _fakes()
+    trainer.world_size, trainer.strategy = 2, _TwoRanks(False, False)
+    stop = GracefulStop(_Checkpoint([]))
+    before = {sig: signal.getsignal(sig) for sig in STOP_SIGNALS}
+    try:
+        stop.first().on_train_start(trainer, pl_module)
+        stop.on_train_start(trainer, pl_module)
+        assert not pl_module.stop_requested and not trainer.should_stop
+        assert trainer.strategy.calls == 2  # one agreement before the evaluation, one after
+        stop.on_train_end(trainer, pl_module)
+        assert {sig: signal.getsignal(sig) for sig in STOP_SIGNALS} == before
+    finally:
+        for sig, handler in before.items():
+            signal.signal(sig, handler)

@@ -340,7 +340,8 @@ def _train(cfg: DictConfig, early: EarlySignals, extra_callbacks: list[L.Callbac
         # evaluation in progress, so a cluster's grace period is not spent on its episodes
         interrupted=lambda: graceful.received is not None or early.received is not None,
     )
-    callbacks: list[L.Callback] = []
+    # first: its handlers replace Lightning's before any on_train_start (the step-0 evaluation)
+    callbacks: list[L.Callback] = [graceful.first()]
     if cfg.logger.progress:
         callbacks.append(EnvStepProgress(int(cfg.steps), every_s=float(cfg.logger.progress_every_s), run_dir=str(cfg.run_dir)))
     callbacks += [TrainEpisodeLogger(), build.target_ema(cfg)]
