@@ -619,7 +619,10 @@ class Campaign:
         job.proc = None
         job.reached = reached(job.run_dir)
         minutes = (time.time() - job.started) / 60
-        done = rc == 0 and job.reached >= final_step(job.steps, run_action_repeat(job.run_dir))
+        last = final_step(job.steps, run_action_repeat(job.run_dir))
+        complete = job.reached >= last and checkpoint_step(job.run_dir) >= last  # final evaluation, then checkpoint
+        # our own stop's SIGTERM can land after the final checkpoint, in the job's exit: it is done
+        done = complete and (rc == 0 or (self.stopping and rc == -signal.SIGTERM))
         evaluated = self._generalise(job) if done and job.generalise else ({}, [])
         generalisation, failed = evaluated if evaluated is not None else (None, [])
         if done and failed:  # an entry without a setting it asks for would never be completed

@@ -419,6 +419,8 @@ def finished_run(run_dir: Path) -> None:
     (run_dir / "eval.csv").write_text("env_step,updates,episodes,return_mean\n240,20,1,12.5\n")
     (run_dir / "metrics.csv").write_text("env_step,perf/elapsed_s,train/episode_return\n240,300.0,3.0\n")
     (run_dir.parent / f"{run_dir.name}.commits").write_text("abc\n")
+    (run_dir / "checkpoints").mkdir()
+    (run_dir / "checkpoints" / "step_000000240.ckpt").write_bytes(b"x")  # the final checkpoint (a name here)
 
 
 def test_a_failed_generalisation_leaves_the_job_unrecorded(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
@@ -588,3 +590,26 @@ def test_a_recorded_run_left_uncommitted_is_committed_by_the_next_start(tmp_path
                     "benchmarks/results/cartpole_swingup/s2r+shared_crop/default/32-true/seed_4/run.json",
                     "notes.txt"]
     assert camp.uncommitted_entries(results) == [typed]
+
+
+@pytest.mark.parametrize("final_checkpoint", [True, False], ids=["after_final_checkpoint", "before_it"])
+def test_a_stop_signal_in_a_finished_job_s_exit_still_records_it(tmp_path: Path, final_checkpoint: bool) -> None:
+    """The --stop-after SIGTERM reaching a job after its final checkpoint (exit -15): recorded, not
+    resumed once more; before that checkpoint the job is stopped and resumes."""
+    cp = load_benchmark("campaign")
+    root, results = tmp_path / "runs", tmp_path / "results"
+    job = cp.Job(ledger.Key("cartpole_swingup", "rad", 1, "default", ""), 240, "32-true", [], 80, 1, 80, [])
+    job.run_dir = root / "cartpole_swingup" / "rad" / "default" / "32-true" / "seed_1"
+    finished_run(job.run_dir)
+    if not final_checkpoint:  # killed inside the final checkpoint's write: the previous one is the newest
+        (job.run_dir / "checkpoints" / "step_000000240.ckpt").rename(job.run_dir / "checkpoints" / "step_000000160.ckpt")
+    job.info = {"command": ["python", "train"], "precision": "32-true"}
+    job.proc = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    c = cp.Campaign([job], root, results, 1, False)
+    c.stopping = True  # the deadline passed: the campaign sent the stop
+    job.proc.send_signal(signal.SIGTERM)
+    job.proc.wait()
+    assert job.proc.returncode == -signal.SIGTERM
+    c._finish(job)
+    assert job.state == ("finished" if final_checkpoint else "stopped")
+    assert len(ledger.entries(results)) == (1 if final_checkpoint else 0)
