@@ -424,6 +424,12 @@ def snapshot(root: Path) -> tuple[Path, str]:
     return dest, head
 
 
+def commit_message(key: ledger.Key, precision: str, final: float | None, env_steps: int) -> str:
+    """The one-line message of a ledger entry's commit."""
+    score = "?" if final is None else f"{final:.0f}"
+    return f"results: {key.label} {key.task} seed {key.seed} ({precision}): {score} at {env_steps} env steps"
+
+
 def commit_folder(dest: Path, msg: str) -> bool:
     """git-commit `dest` (a ledger folder inside the repository) alone, with `msg`; False (and a
     warning) when git refused. A folder staged by a failed commit is unstaged again, so it never
@@ -655,22 +661,19 @@ class Campaign:
             print(log_tail(job.run_dir, 10), flush=True)
 
     def _commit(self, job: Job, dest: Path, final: float) -> None:
-        msg = (f"results: {job.key.label} {job.key.task} seed {job.key.seed} ({job.info['precision']}): "
-               f"{final:.0f} at {job.reached} env steps")
-        commit_folder(dest, msg)
+        commit_folder(dest, commit_message(job.key, job.info["precision"], final, job.reached))
 
     def _commit_leftovers(self) -> None:
         """Commit the ledger entries an earlier start recorded and did not commit (its commit
         failed, or it was killed in between), one commit each, as `_commit` would have."""
         for folder in uncommitted_entries(self.results):
-            m = ledger.entries(folder)[0].meta
-            if m.get("source") != "run":  # a transcribed entry is its author's to commit
+            entry = ledger.entries(folder)[0]
+            if entry.meta.get("source") != "run":  # a transcribed entry is its author's to commit
                 continue
-            label = f"{m.get('agent', '?')}" + (f"+{m['variant']}" if m.get("variant") else "")
-            final = m.get("final_return")
-            commit_folder(folder, f"results: {label} {m.get('task', '?')} seed {m.get('seed', '?')} "
-                                  f"({m.get('precision', '?')}): {'?' if final is None else f'{float(final):.0f}'} "
-                                  f"at {m.get('env_steps', '?')} env steps (recorded earlier, committed by a later start)")
+            final = entry.meta.get("final_return")
+            commit_folder(folder, commit_message(entry.key, str(entry.meta.get("precision", "?")),
+                                                 None if final is None else float(final), entry.env_steps)
+                          + " (recorded earlier, committed by a later start)")
 
     def _claim_root(self) -> None:
         """One campaign per root: refuse while another one runs; after one that died, let its jobs
