@@ -87,6 +87,9 @@ def test_docs_block_from_the_ledger(tmp_path: Path) -> None:
     report(root, tmp_path / "out", [100000], reps=50, docs=docs, summary_into=readme)
     text = docs.read_text()
     assert "| cartpole_swingup | s2r | default | 500 ± - (1) |" in text  # one seed: no s.e.
+    assert "| 500ft |" in text and "| 300f |" in text  # per seed: precision, then t for a transcribed run
+    assert "15 runs" not in text and "2 runs, the newest recorded 2026-12-01)" in text
+    assert "100k published (its step unit: see Caution)" in text
     assert "+200" in text and "TestCPU" in text and "transcribed" in text
     assert "out/curves_cartpole_swingup.png" in text
     assert "| cartpole_swingup | s2r | default | 500 ± - (1) | +200 ± - (1 of 1) |" in readme.read_text()
@@ -299,3 +302,18 @@ def test_a_replaced_entry_is_swapped_whole_and_its_leftovers_are_not_entries(tmp
         (dest.parent / leftover).mkdir()
         (dest.parent / leftover / ledger.RUN_JSON).write_text((dest / ledger.RUN_JSON).read_text())
     assert [e.path for e in ledger.entries(root)] == [dest]
+
+
+def test_a_ddp_entry_reaches_its_budget_at_its_own_stride(tmp_path: Path) -> None:
+    """Two ranks in lockstep with action repeat 8 move 16 env steps per policy step: a budget of
+    100008 ends at 100000, which satisfies the job and is the entry's 100k evaluation."""
+    d = entry(tmp_path, "rad", 1, [0, 100])
+    meta = json.loads((d / "run.json").read_text())
+    (d / "eval.csv").write_text("env_step,updates,episodes,return_mean,return_std\n0,,,0,\n100000,,,250,\n")
+    (d / "run.json").write_text(json.dumps({**meta, "env_steps": 100000}))
+    (d / "config.yaml").write_text("trainer:\n  devices: 2\n  num_nodes: 1\n")
+    key = ledger.Key("cartpole_swingup", "rad", 1)
+    assert ledger.entries(tmp_path)[0].ranks == 2
+    assert ledger.find(tmp_path, key, 100008) is not None  # one rank would end at 100008
+    (run,) = scan(tmp_path)
+    assert run.ranks == 2 and run.at(100008) == 250.0

@@ -35,7 +35,7 @@ from pathlib import Path
 from typing import Any
 
 from s2r_lightning import diagnostics
-from s2r_lightning.budget import config_action_repeat, final_step
+from s2r_lightning.budget import config_action_repeat, config_ranks, final_step
 
 RUN_JSON = "run.json"
 CONFIG_YAML = "config.yaml"
@@ -80,6 +80,12 @@ class Entry:
     @property
     def env_steps(self) -> int:
         return int(self.meta.get("env_steps", 0))
+
+    @property
+    def ranks(self) -> int:
+        """The processes that stepped in lockstep (DDP; 1 for an entry without a config)."""
+        cfg = self.config
+        return config_ranks(cfg.get("trainer") if cfg else None)
 
     @property
     def config(self) -> dict[str, Any] | None:
@@ -284,6 +290,6 @@ def find(root: Path, key: Key, budget: int, precision: str | None = None) -> Ent
     for e in entries(root):
         if e.key != key or (precision is not None and e.meta.get("precision") != precision):
             continue
-        if e.env_steps >= final_step(budget, int(e.meta.get("action_repeat", 1))):
+        if e.env_steps >= final_step(budget, int(e.meta.get("action_repeat", 1)), e.ranks):
             return e
     return None

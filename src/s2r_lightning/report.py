@@ -150,7 +150,7 @@ def scan(root: Path) -> list[RunRecord]:
                               settings=experiment_settings(OmegaConf.to_container(cfg, resolve=True)),
                               ranks=config_ranks(cfg.get("trainer"))))
     for e in ledger.entries(root):
-        m = e.meta
+        m, conf = e.meta, e.config
         evals = {float(r["env_step"]): float(r["return_mean"]) for r in e.evals
                  if r.get("return_mean") and math.isfinite(float(r["return_mean"]))}
         counts = {int(float(r["n_episodes"])) for r in e.evals if r.get("n_episodes")}
@@ -160,7 +160,7 @@ def scan(root: Path) -> list[RunRecord]:
                               date=str(m.get("date", "")), meta=m, generalisation=e.generalisation,
                               episodes=max(counts) if len(counts) == 1 else None,
                               budget=int(m["budget_env_steps"]) if m.get("budget_env_steps") else None,
-                              settings=experiment_settings(e.config)))
+                              settings=experiment_settings(conf), ranks=config_ranks(conf.get("trainer") if conf else None)))
     return sorted(runs, key=lambda r: (r.group, r.seed, str(r.path)))
 
 
@@ -328,7 +328,8 @@ def summarise(runs: list[RunRecord], columns: list[int], reps: int = 2000) -> di
             hits = [(r, r.at(c)) for r in one_per_seed(group_runs, among=[r for r in group_runs if r.at(c) is not None])]
             vals = {r.seed: float(v) for r, v in hits if v is not None}
             missing = [r for r in one_per_seed(group_runs) if r.seed not in vals]
-            col: dict[str, Any] = {"values": vals, "precision": {r.seed: r.precision for r, _ in hits}, "n": len(vals),
+            col: dict[str, Any] = {"values": vals, "precision": {r.seed: r.precision for r, _ in hits},
+                                   "transcribed": sorted(r.seed for r, _ in hits if r.source == "transcribed"), "n": len(vals),
                                    "not_reached": [r.shortfall() for r in missing],
                                    "short_of_budget": [r.shortfall() for r in missing if r.meant_to_reach(c)],
                                    "by_precision": by_precision(group_runs, c)}
@@ -388,7 +389,9 @@ def _mark(precision: str) -> str:
 
 
 def _seed_cell(col: dict[str, Any]) -> str:
-    return ", ".join(f"{v:.0f}{_mark(col['precision'][s])}" for s, v in sorted(col["values"].items()))
+    copied = set(col.get("transcribed", ()))
+    return ", ".join(f"{v:.0f}{_mark(col['precision'][s])}{'t' if s in copied else ''}"
+                     for s, v in sorted(col["values"].items()))
 
 
 def table_lines(summary: dict[str, Any], columns: list[int], short: str = "not_reached") -> list[str]:
@@ -397,7 +400,7 @@ def table_lines(summary: dict[str, Any], columns: list[int], short: str = "not_r
     below it the runs not in a column's figures: `short` "not_reached" (every one) or
     "short_of_budget" (those whose budget reaches the column)."""
     head = "| task | agent | setting | " + " | ".join(
-        f"{k}k mean ± s.e. (n) | {k}k IQM [95 % CI] | {k}k per seed | {k}k minus RAD, paired (ahead) | {k}k published"
+        f"{k}k mean ± s.e. (n) | {k}k IQM [95 % CI] | {k}k per seed | {k}k minus RAD, paired (ahead) | {k}k published (its step unit: see Caution)"
         for k in (c // 1000 for c in columns)) + " |"
     lines = [head, "|" + "---|" * (3 + 5 * len(columns))]
     for e in summary.values():
@@ -632,6 +635,7 @@ def plot_curves(ax: Any, runs: list[RunRecord], task: str, columns: list[int]) -
     """One task's panel: mean +- s.e. over seeds per (agent, setting), published points marked."""
     pub = published()["scores"]
     groups = sorted({(r.agent, r.setting) for r in runs if r.task == task})
+    starred = False
     for i, (agent, setting) in enumerate(groups):
         members = [r for r in runs if r.task == task and r.agent == agent and r.setting == setting and r.evals]
         xs, mean, se = common_curve(members)
@@ -643,8 +647,10 @@ def plot_curves(ax: Any, runs: list[RunRecord], task: str, columns: list[int]) -
         ax.fill_between(xs, mean - se, mean + se, color=f"C{i}", alpha=0.2, lw=0)
         for c in columns:
             p = pub.get(str(c), {}).get(task, {}).get(agent) if setting == "default" else None
-            if p:
-                ax.errorbar([c], [p[0]], yerr=[p[1]], color=f"C{i}", marker="*", ms=10, capsize=3, ls="none")
+            if p:  # labelled once: the paper's step unit is not ours (the docs' Caution)
+                starred, first = True, not starred
+                ax.errorbar([c], [p[0]], yerr=[p[1]], color=f"C{i}", marker="*", ms=10, capsize=3, ls="none",
+                            label="published at its own '100k' (step unit: see the docs)" if first else None)
     ax.set_title(task)
     ax.set_xlabel("env steps")
     ax.set_ylabel("eval return")
@@ -763,8 +769,10 @@ def episodes_text(runs: list[RunRecord]) -> str:
 
 #: what the tables' statistics are, said once above each generated table
 STATS_TEXT = (
+    "a run's value in a column is its one evaluation at that env step (within one policy step); "
     "mean ± s.e. over seeds (s.e. = the sample standard deviation, n - 1, over the square root of n; n seeds); "
-    "per seed: f = 32-true, b = bf16-mixed; IQM: rliable's interquartile mean over seeds (scipy's trim_mean "
+    "per seed: f = 32-true, b = bf16-mixed, t = transcribed (a run recorded before the ledger, its directory gone); "
+    "IQM: rliable's interquartile mean over seeds (scipy's trim_mean "
     f"at 0.25: floor(n/4) seeds cut at each end) with a 95 % percentile-bootstrap CI, from {MIN_IQM_SEEDS} seeds "
     "(with fewer it trims nothing and its interval is the seeds' range); paired: the agent minus RAD over the "
     "seeds both have (RAD's run in the agent's precision where it has one), mean ± s.e. of the differences "
@@ -777,7 +785,9 @@ def docs_lines(root: Path, runs: list[RunRecord], summary: dict[str, Any], colum
     """The generated block of the docs: one table per column, the curves and the runs."""
     import os
 
-    lines = [f"Generated by `make results` (the report over the ledger `{root}`, {len(runs)} runs). Deterministic "
+    newest = max((r.date for r in runs if r.date), default="")
+    lines = [f"Generated by `make results` (the report over the ledger `{root}`, {len(runs)} runs"
+             f"{f', the newest recorded {newest}' if newest else ''}). Deterministic "
              f"evaluation return, {episodes_text(runs)}; {STATS_TEXT} "
              f"Published: the S2R paper's Table 1 (mean ± std, 10 seeds). {published()['step_unit']}", ""]
     for c in columns:
