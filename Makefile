@@ -1,5 +1,5 @@
 # s2r-lightning. `make train` and `make test` work on a fresh machine: they create .venv and
-# install the project (torch pinned to the local CPU wheel) on first use.
+# install the project (torch pinned to 2.13.0, from pip's configured index or TORCH_INDEX) on first use.
 SHELL := /bin/bash
 PYTHON ?= python3
 VENV ?= .venv

@@ -5,7 +5,7 @@
 defaults:
   - train_schema             # typed schema (s2r_lightning/schema.py): wrong types fail at composition
   - task: cup_catch          # which DMControl task (task/*.yaml, or any domain_task of the suite)
-  - agent: s2r               # s2r | rad | pixel_sac | state_sac | s2r ablations (agent/*.yaml)
+  - agent: s2r               # s2r, its ablations and every baseline: one file each in agent/*.yaml
   - setting: default         # default | image | video backgrounds (paper Sec. 5.1)
   - trainer: default         # Lightning Trainer: devices, strategy, precision
   - logger: default          # TensorBoard + CSV, progress reporting
@@ -15,8 +15,10 @@ defaults:
 
 seed: 1                      # run seed: networks, env task randomness (+rank offset), buffer sampler
 steps: 100000                # training budget in ENV steps, summed over all ranks (DMControl-100k)
-# everything the run writes. In a -m sweep, the overrides other than task / agent / setting / seed
-# are appended (e.g. .../seed_1/agent.batch_size=256), so every job gets its own directory.
+# everything the run writes. In a -m sweep, the overrides that change what a job computes are
+# appended (e.g. .../seed_1/agent.batch_size=256; not task / agent / setting / seed, already in the
+# path, nor the budget, cadences, logging or threads: hydra.job.config below), so every job gets
+# its own directory.
 run_dir: runs/${task.name}/${agent.name}/${setting.name}/seed_${seed}${s2r_sweep_suffix:}
 resume: null                 # null: new run (refused if run_dir holds checkpoints) | last | auto (newest loadable checkpoint, else afresh: for requeues) | a checkpoint path
 allow_config_change: false   # resume even if task/agent/hyperparameters differ (dangerous; shapes must match)
