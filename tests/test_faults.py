@@ -559,3 +559,38 @@ def test_the_checkpoint_reader_maps_every_tensor_to_the_cpu(tmp_path: Path, monk
     monkeypatch.setattr(TorchCheckpointIO, "load_checkpoint", spy)
     loaded = io.load_checkpoint(path, map_location=lambda storage, loc: storage)
     assert seen == ["cpu"] and loaded["w"].device.type == "cpu" and loaded["w"].tolist() == [1.0, 1.0]
+
+
+def test_a_resume_from_an_older_checkpoint_sets_the_later_ones_aside(finished: Path, tmp_path: Path) -> None:
+    """Resuming from step_80 of a run that reached 160: the later checkpoint and last.ckpt (its
+    link) go to superseded_after_80/ with the logs as they were, so neither keep_last's pruning
+    nor a later resume can take the old future for the new run's; the run goes on from 80."""
+    run_dir = _copy_run(finished, tmp_path / "run")
+    ckpts = run_dir / "checkpoints"
+    (ckpts / "last.ckpt").unlink()
+    os.link(ckpts / "step_000000160.ckpt", ckpts / "last.ckpt")  # as the run left it (copytree broke the link)
+    old_eval, old_160 = (run_dir / "eval.csv").read_text(), (ckpts / "step_000000160.ckpt").stat().st_ino
+    proc = cli(run_dir, f"resume={ckpts / 'step_000000080.ckpt'}", "checkpoint.keep_last=1", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    aside = run_dir / "superseded_after_80"
+    assert "older than the run's newest checkpoint (env step 160)" in proc.stdout and str(aside) in proc.stdout
+    assert sorted(p.name for p in (aside / "checkpoints").iterdir()) == ["last.ckpt", "step_000000160.ckpt"]
+    assert (aside / "checkpoints" / "step_000000160.ckpt").stat().st_ino == old_160
+    assert (aside / "eval.csv").read_text() == old_eval
+    # the resumed run's own checkpoints: keep_last=1 kept its newest, not the superseded one
+    assert sorted(p.name for p in ckpts.glob("step_*.ckpt")) == ["step_000000160.ckpt"]
+    assert (ckpts / "step_000000160.ckpt").stat().st_ino != old_160
+    assert os.path.samefile(ckpts / "last.ckpt", ckpts / "step_000000160.ckpt")
+
+
+def test_set_aside_later_leaves_a_run_without_later_checkpoints_alone(finished: Path, tmp_path: Path) -> None:
+    run_dir = _copy_run(finished, tmp_path / "run")
+    assert rundir.set_aside_later(run_dir, 160) is None
+    assert not list(run_dir.glob("superseded_after*"))
+    first = rundir.set_aside_later(run_dir, 0)
+    assert first is not None and first[1] == 160 and first[0].name == "superseded_after_0"
+    (run_dir / "checkpoints" / "step_000000120.ckpt").write_bytes(b"x")
+    (run_dir / "checkpoints" / "step_000000120.ckpt.rank1").write_bytes(b"y")
+    second = rundir.set_aside_later(run_dir, 0)  # the same step again: a folder of its own
+    assert second is not None and second[0].name == "superseded_after_0_2"
+    assert sorted(p.name for p in (second[0] / "checkpoints").iterdir()) == ["step_000000120.ckpt", "step_000000120.ckpt.rank1"]

@@ -374,6 +374,10 @@ def _train(cfg: DictConfig, early: EarlySignals, extra_callbacks: list[L.Callbac
         if ckpt_path is None:
             rundir.write_text(run_dir, "config.yaml", build.resolved_yaml(cfg))
         elif resume_step is not None:
+            if (aside := rundir.set_aside_later(run_dir, resume_step)) is not None:
+                print(f"note: resuming from env step {resume_step}, older than the run's newest checkpoint "
+                      f"(env step {aside[1]}): the run goes on from {resume_step} and its logs after it are "
+                      f"dropped; the later checkpoints and the logs as they were are kept in {aside[0]}", flush=True)
             # rows a killed process wrote after its checkpoint, and the row of an evaluation that a
             # resume redid after a stop inside it without saving again (no update): redone again now
             evaluation.truncate_csv(resume_step if resume_eval is None else min(resume_step, resume_eval))

@@ -11,6 +11,8 @@
   refusal; `resume=auto` continues from the newest resumable checkpoint and otherwise starts
   afresh, so a cluster requeue always makes progress.
 - `clean_orphans(dir)`: temporary checkpoint files a killed write left behind.
+- `set_aside_later(run_dir, step)`: a resume from a checkpoint older than the run's newest moves
+  the later checkpoints (and copies the logs as they were) out of the run's way.
 - `create(run_dir)`: make the directory, or refuse in one line (a file in the way, read-only,
   no permission, a full disk) before anything is created.
 """
@@ -30,6 +32,8 @@ LOCK_NAME = ".lock"
 #: what a run writes into its directory (besides the lock and checkpoints)
 RUN_OUTPUTS = ("config.yaml", "metrics.csv", "eval.csv", "tensorboard", "videos", "replay", "wandb", "wandb_run_id")
 ABANDONED = "abandoned_start"
+#: where a resume from an older checkpoint puts what came after it: `<SUPERSEDED>_<env step>`
+SUPERSEDED = "superseded_after"
 #: the best evaluation's checkpoint (checkpoint.save_best): written at an evaluation, so an attempt
 #: killed before its first periodic checkpoint can leave one
 BEST_CHECKPOINT = "best.ckpt"
@@ -287,6 +291,39 @@ def abandon_outputs(run_dir: Path) -> None:
     if best.is_file():
         (dest / "checkpoints").mkdir()
         best.rename(dest / "checkpoints" / BEST_CHECKPOINT)
+
+
+def _step_of(path: Path) -> int | None:
+    """The env step in a step checkpoint's name (step_000040000.ckpt -> 40000), else None."""
+    digits = path.name.removeprefix("step_").removesuffix(".ckpt")
+    return int(digits) if path.name.startswith("step_") and path.name.endswith(".ckpt") and digits.isdigit() else None
+
+
+def set_aside_later(run_dir: Path, step: int) -> tuple[Path, int] | None:
+    """Before a resume from env step `step`: move the step checkpoints of later env steps (each
+    rank's file) and a last.ckpt that names one of them into run_dir/superseded_after_<step>/
+    (a new name if that exists), with copies of eval.csv and metrics.csv as they were (the resumed
+    run drops their rows after `step`). Left in place, the later files would outrank the resumed
+    run's own: keep_last prunes by env step, and a resume takes the newest. Returns (that folder,
+    the newest env step moved), or None when no checkpoint is later than `step`."""
+    ckpt_dir = run_dir / "checkpoints"
+    later = sorted(p for p in ckpt_dir.glob("step_*.ckpt") if (s := _step_of(p)) is not None and s > step)
+    if not later:
+        return None
+    dest, n = run_dir / f"{SUPERSEDED}_{step}", 1
+    while dest.exists():
+        n += 1
+        dest = run_dir / f"{SUPERSEDED}_{step}_{n}"
+    (dest / "checkpoints").mkdir(parents=True)
+    for name in ("eval.csv", "metrics.csv"):
+        if (run_dir / name).is_file():
+            shutil.copy2(run_dir / name, dest / name)
+    last = ckpt_dir / "last.ckpt"
+    moved = [last] if last.is_file() and any(os.path.samefile(last, p) for p in later) else []
+    for p in [*later, *moved]:
+        for f in [p, *sorted(ckpt_dir.glob(p.name + ".rank*"))]:
+            f.rename(dest / "checkpoints" / f.name)
+    return dest, max(_step_of(p) or 0 for p in later)
 
 
 def clean_orphans(ckpt_dir: Path) -> list[Path]:
