@@ -470,13 +470,17 @@ def test_cli_refuses_a_corrupt_background_and_creates_no_run_dir(tmp_path: Path)
 
 
 # ------------------------------------------------------------------ 10. MUJOCO_GL
-def test_cli_refuses_a_gl_backend_that_cannot_render(tmp_path: Path) -> None:
+@pytest.mark.parametrize("extra", [[], ["task=cup_cach"]], ids=["known_task", "misspelt_task"])
+def test_cli_refuses_a_gl_backend_that_cannot_render(tmp_path: Path, extra: list[str]) -> None:
+    """Also where the task name is looked up in dm_control's suite (which needs rendering) before
+    Hydra runs: one line, exit 2, no traceback."""
     run_dir = tmp_path / "run"
     env = {k: v for k, v in os.environ.items() if k not in ("PYOPENGL_PLATFORM", "S2R_LIGHTNING_GL_CHECKED")}
     env["MUJOCO_GL"] = "glfw"  # no display here
-    proc = subprocess.run([sys.executable, "-m", "s2r_lightning.train", *ARGS, f"run_dir={run_dir}"],
+    proc = subprocess.run([sys.executable, "-m", "s2r_lightning.train", *ARGS, f"run_dir={run_dir}", *extra],
                           cwd=tmp_path, capture_output=True, text=True, timeout=300, env=env)
     assert proc.returncode == 2, proc.stderr[-2000:]
+    assert "Traceback" not in proc.stderr
     (line,) = errors(proc)
     assert "MUJOCO_GL='glfw' cannot render here" in line and not run_dir.exists()
 

@@ -167,7 +167,7 @@ def main() -> None:
                 print(without_internal_options(out.getvalue()), end="")
             return
         _hydra_entry()
-    except ConfigError as err:
+    except (ConfigError, GLBackendError) as err:  # GL: a task name outside ours is looked up in the suite
         print(f"error: {err}", file=sys.stderr)
         raise SystemExit(2) from None
 
