@@ -71,7 +71,9 @@ def test_write_block_replaces_only_its_block(tmp_path: Path) -> None:
     doc.write_text("before\n<!-- results:begin -->\nold\n<!-- results:end -->\nafter\n")
     write_block(doc, "results", ["new", "lines"])
     assert doc.read_text() == "before\n<!-- results:begin -->\nnew\nlines\n<!-- results:end -->\nafter\n"
-    with pytest.raises(SystemExit, match="no '<!-- other:begin -->'"):
+    from s2r_lightning.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="no '<!-- other:begin -->'"):
         write_block(doc, "other", ["x"])
 
 

@@ -80,7 +80,13 @@ def test_cli_and_empty_dir(tmp_path: Path) -> None:
     (tmp_path / "empty").mkdir()
     proc = subprocess.run([sys.executable, "-m", "s2r_lightning.report", str(tmp_path / "empty")],
                           capture_output=True, text=True, timeout=300)
-    assert proc.returncode != 0 and "no run directories" in proc.stderr
+    assert proc.returncode == 2 and "no run directories" in proc.stderr and "allowed:" in proc.stderr
+    assert "Traceback" not in proc.stderr
+    proc = subprocess.run([sys.executable, "-m", "s2r_lightning.report", str(tmp_path / "typo")],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 2 and proc.stderr.strip().splitlines() == [
+        f"error: RUNS={str(tmp_path / 'typo')!r} is not a directory; allowed: a folder of run directories (e.g. runs) "
+        "or a ledger (benchmarks/results)"]
 
 
 def test_a_run_under_an_agent_plus_variant_folder_is_its_own_group(tmp_path: Path) -> None:

@@ -53,7 +53,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from s2r_lightning.errors import OneLineParser
+from s2r_lightning.errors import ConfigError, OneLineParser
 
 PUBLISHED = Path(__file__).with_name("published_scores.json")
 DMC_MAX_RETURN = 1000.0
@@ -597,7 +597,7 @@ def write_block(path: Path, name: str, lines: list[str]) -> None:
     begin, end = f"<!-- {name}:begin -->", f"<!-- {name}:end -->"
     text = path.read_text()
     if begin not in text or end not in text or text.index(begin) > text.index(end):
-        raise SystemExit(f"error: {path} has no '{begin}' ... '{end}' block to write into")
+        raise ConfigError(f"{path} has no '{begin}' ... '{end}' block to write into; allowed: a Markdown file with that block")
     head, rest = text.split(begin, 1)
     tail = rest.split(end, 1)[1]
     # through a temporary file: a failed write (a full disk) leaves the document as it was
@@ -828,7 +828,8 @@ def report(root: Path, out: Path, columns: list[int], reps: int = 2000, docs: Pa
            summary_into: Path | None = None) -> dict[str, Any]:
     runs = scan(root)
     if not runs:
-        raise SystemExit(f"error: RUNS={root}: no run directories (config.yaml + metrics.csv) or ledger entries (run.json) under it")
+        raise ConfigError(f"RUNS={root}: no run directories (config.yaml + metrics.csv) or ledger entries (run.json) under it; "
+                          "allowed: a folder of run directories (e.g. runs) or a ledger (benchmarks/results)")
     out.mkdir(parents=True, exist_ok=True)
     summary = summarise(runs, columns, reps=reps)
     # curves and aggregates count each seed once, as the table does
@@ -887,6 +888,14 @@ def report(root: Path, out: Path, columns: list[int], reps: int = 2000, docs: Pa
             "pngs": [str(p) for p in pngs]}
 
 
+def _refuse(line: str) -> None:
+    """A user's mistake: one line on stderr, exit 2 (a fault of the machine exits 1)."""
+    import sys
+
+    print(f"error: {line}", file=sys.stderr)
+    raise SystemExit(2)
+
+
 def main(argv: list[str] | None = None) -> None:
     p = OneLineParser(prog="python -m s2r_lightning.report", description=__doc__.splitlines()[0])
     p.add_argument("runs", type=Path, help="a folder holding run directories (searched recursively)")
@@ -896,9 +905,11 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--docs", type=Path, default=None, help="a Markdown file whose results block gets the tables")
     p.add_argument("--summary", type=Path, default=None, help="a Markdown file whose results-summary block gets a short table")
     a = p.parse_args(argv)
+    from s2r_lightning.errors import check_writable_dir, os_error
+
     if not a.runs.is_dir():
-        raise SystemExit(f"error: RUNS={a.runs} is not a directory")
-    from s2r_lightning.errors import ConfigError, check_writable_dir, os_error
+        _refuse(f"RUNS={str(a.runs)!r} is not a directory; allowed: a folder of run directories (e.g. runs) or a ledger "
+                "(benchmarks/results)")
 
     out = a.out or a.runs / "report"
     try:  # before the bootstrap: an output that cannot be written is said at once
@@ -910,7 +921,7 @@ def main(argv: list[str] | None = None) -> None:
                 check_writable_dir(f"{flag}={str(f)!r}", f.parent)  # it is replaced through a temporary file
         result = report(a.runs, out, sorted(a.columns), reps=a.reps, docs=a.docs, summary_into=a.summary)
     except ConfigError as err:
-        raise SystemExit(f"error: {err}") from None
+        _refuse(str(err))
     except OSError as err:  # a full disk, or a folder that changed since the check
         raise SystemExit(f"error: {os_error('report', err)}") from None
     print("\n".join(table_lines(result["summary"], sorted(a.columns))))
