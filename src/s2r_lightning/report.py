@@ -647,10 +647,12 @@ def plot_curves(ax: Any, runs: list[RunRecord], task: str, columns: list[int]) -
         ax.fill_between(xs, mean - se, mean + se, color=f"C{i}", alpha=0.2, lw=0)
         for c in columns:
             p = pub.get(str(c), {}).get(task, {}).get(agent) if setting == "default" else None
-            if p:  # labelled once: the paper's step unit is not ours (the docs' Caution)
-                starred, first = True, not starred
-                ax.errorbar([c], [p[0]], yerr=[p[1]], color=f"C{i}", marker="*", ms=10, capsize=3, ls="none",
-                            label="published at its own '100k' (step unit: see the docs)" if first else None)
+            if p:
+                starred = True
+                ax.errorbar([c], [p[0]], yerr=[p[1]], color=f"C{i}", marker="*", ms=10, capsize=3, ls="none")
+    if starred:  # one grey legend entry: the paper's step unit is not ours (the docs' Caution)
+        ax.plot([], [], color="0.4", marker="*", ms=10, ls="none",
+                label="published at its own '100k', in its agent's colour (step unit: see the docs)")
     ax.set_title(task)
     ax.set_xlabel("env steps")
     ax.set_ylabel("eval return")
