@@ -69,6 +69,30 @@ def test_an_abandoned_start_takes_its_best_checkpoint_with_it(tmp_path: Path) ->
     assert not (run_dir / "checkpoints" / "best.ckpt").exists()
     assert (run_dir / rundir.ABANDONED / "checkpoints" / "best.ckpt").read_bytes() == b"the earlier attempt's best"
     assert (run_dir / rundir.ABANDONED / "metrics.csv").is_file()
+    # a second abandoned attempt gets a folder of its own: the first is kept
+    (run_dir / "metrics.csv").write_text("env_step\n16\n")
+    assert rundir.abandon_outputs(run_dir) == run_dir / f"{rundir.ABANDONED}_2"
+    assert (run_dir / rundir.ABANDONED / "metrics.csv").read_text() == "env_step\n8\n"
+    assert (run_dir / f"{rundir.ABANDONED}_2" / "metrics.csv").read_text() == "env_step\n16\n"
+
+
+def test_resume_auto_with_no_loadable_checkpoint_moves_the_old_ones_out_of_the_new_run_s_way(tmp_path: Path) -> None:
+    """Checkpoints that do not load (an older code version's, truncated ones) go with the old
+    outputs: left in place, step_000000160.ckpt would outrank the new run's own (keep_last keeps
+    the newest env steps; resume=auto would try it first)."""
+    run_dir = tmp_path / "run"
+    ckpts = run_dir / "checkpoints"
+    ckpts.mkdir(parents=True)
+    (run_dir / "metrics.csv").write_text("env_step\n8\n")
+    for name in ("step_000000160.ckpt", "step_000000160.ckpt.rank1", "last.ckpt"):
+        (ckpts / name).write_bytes(b"not a checkpoint")
+    proc = cli(run_dir, "resume=auto", "checkpoint.keep_last=1", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "none of its checkpoints loads" in proc.stdout and str(run_dir / rundir.ABANDONED) in proc.stdout
+    moved = run_dir / rundir.ABANDONED / "checkpoints"
+    assert sorted(p.name for p in moved.iterdir()) == ["last.ckpt", "step_000000160.ckpt", "step_000000160.ckpt.rank1"]
+    assert sorted(p.name for p in ckpts.glob("step_*")) == ["step_000000160.ckpt"]  # the new run's own, kept
+    assert rundir.loadable(ckpts / "step_000000160.ckpt") and rundir.loadable(ckpts / "last.ckpt")
 
 
 def test_resume_auto_starts_afresh_where_there_is_nothing_to_resume(tmp_path: Path) -> None:

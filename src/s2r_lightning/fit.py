@@ -370,7 +370,7 @@ def _train(cfg: DictConfig, early: EarlySignals, extra_callbacks: list[L.Callbac
         if start.notice:
             print(f"note: {start.notice}", flush=True)
         if start.abandon:
-            rundir.abandon_outputs(run_dir)
+            print(f"note: the earlier attempt's outputs are in {rundir.abandon_outputs(run_dir)}", flush=True)
         if ckpt_path is None:
             rundir.write_text(run_dir, "config.yaml", build.resolved_yaml(cfg))
         elif resume_step is not None:

@@ -133,7 +133,7 @@ def scan(root: Path) -> list[RunRecord]:
     runs = []
     for config in sorted(root.rglob("config.yaml")):
         d = config.parent
-        if not (d / "metrics.csv").is_file() or (d / ledger.RUN_JSON).is_file() or "abandoned_start" in d.parts:
+        if not (d / "metrics.csv").is_file() or (d / ledger.RUN_JSON).is_file() or any(p.startswith("abandoned_start") for p in d.parts):
             continue  # not a run directory (a ledger entry keeps its run's config.yaml too)
         cfg = OmegaConf.load(config)
         repeat = config_action_repeat(cfg.task)

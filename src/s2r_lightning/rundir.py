@@ -240,7 +240,7 @@ def decide_start(run_dir: Path, resume: str | None) -> Start:
             )
         if _holds_outputs(run_dir):
             return Start(None, f"run_dir={str(run_dir)!r} holds an earlier start that never reached a checkpoint: "
-                         f"its outputs are moved to {ABANDONED}/ and the run starts afresh", abandon=True)
+                         "its outputs are moved aside and the run starts afresh", abandon=True)
         return Start(None)
     if resume == "auto":
         found = newest_loadable(ckpt_dir) if existing else None
@@ -250,7 +250,7 @@ def decide_start(run_dir: Path, resume: str | None) -> Start:
             return Start(found, f"resume=auto: continuing from {found}{note}")
         note = " (none of its checkpoints loads)" if existing else ""
         return Start(None, f"resume=auto: no checkpoint in {str(ckpt_dir)!r}{note}; starting afresh",
-                     abandon=_holds_outputs(run_dir))
+                     abandon=_holds_outputs(run_dir) or bool(existing))
     if resume == "last":
         last = ckpt_dir / "last.ckpt"
         ckpt = _load(last)
@@ -274,23 +274,37 @@ def decide_start(run_dir: Path, resume: str | None) -> Start:
     return Start(path)
 
 
-def abandon_outputs(run_dir: Path) -> None:
-    """Move an earlier, never-checkpointed attempt's outputs to run_dir/abandoned_start/ (the
-    previous abandoned attempt there is replaced): nothing of it is deleted outright. Its
-    best.ckpt goes too (to abandoned_start/checkpoints/): left in place, it would pass for the new
-    attempt's best until the new attempt's first evaluation."""
-    dest = run_dir / ABANDONED
-    if dest.exists():
-        shutil.rmtree(dest)
+def free_folder(run_dir: Path, name: str) -> Path:
+    """run_dir/name, or name_2, name_3, ... : the first that does not exist (nothing is replaced)."""
+    dest, n = run_dir / name, 1
+    while dest.exists():
+        n += 1
+        dest = run_dir / f"{name}_{n}"
+    return dest
+
+
+def abandon_outputs(run_dir: Path) -> Path:
+    """Move an earlier attempt's outputs to run_dir/abandoned_start/ (abandoned_start_2/, ... when
+    an earlier one is there: nothing is replaced or deleted) and return that folder. Its
+    checkpoints go too, to <that folder>/checkpoints/: its best.ckpt (left in place, it would pass
+    for the new attempt's best until the new attempt's first evaluation) and, where resume=auto
+    found none that loads, its step files and last.ckpt (left in place, they would outrank the new
+    attempt's own: keep_last keeps the newest env steps)."""
+    dest = free_folder(run_dir, ABANDONED)
     dest.mkdir()
     for name in RUN_OUTPUTS:
         src = run_dir / name
         if src.exists():
             src.rename(dest / name)
-    best = run_dir / "checkpoints" / BEST_CHECKPOINT
-    if best.is_file():
+    ckpt_dir = run_dir / "checkpoints"
+    old = [p for p in [ckpt_dir / BEST_CHECKPOINT, *checkpoints_newest_first(ckpt_dir)] if p.is_file()] \
+        if ckpt_dir.is_dir() else []
+    if old:
         (dest / "checkpoints").mkdir()
-        best.rename(dest / "checkpoints" / BEST_CHECKPOINT)
+    for p in old:
+        for f in [p, *sorted(ckpt_dir.glob(p.name + ".rank*"))]:
+            f.rename(dest / "checkpoints" / f.name)
+    return dest
 
 
 def _step_of(path: Path) -> int | None:
@@ -310,10 +324,7 @@ def set_aside_later(run_dir: Path, step: int) -> tuple[Path, int] | None:
     later = sorted(p for p in ckpt_dir.glob("step_*.ckpt") if (s := _step_of(p)) is not None and s > step)
     if not later:
         return None
-    dest, n = run_dir / f"{SUPERSEDED}_{step}", 1
-    while dest.exists():
-        n += 1
-        dest = run_dir / f"{SUPERSEDED}_{step}_{n}"
+    dest = free_folder(run_dir, f"{SUPERSEDED}_{step}")
     (dest / "checkpoints").mkdir(parents=True)
     for name in ("eval.csv", "metrics.csv"):
         if (run_dir / name).is_file():
