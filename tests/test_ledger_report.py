@@ -152,13 +152,17 @@ def test_runs_table_marks_wall_times_that_include_pauses(tmp_path: Path) -> None
     entry(tmp_path, "s2r", 1, [0, 200, 500], source="transcribed")
     shared = entry(tmp_path, "s2r", 2, [0, 200, 500])
     meta = json.loads((shared / "run.json").read_text())
-    (shared / "run.json").write_text(json.dumps({**meta, "paused_s": 0.0, "jobs_at_a_time": 2}))  # no per-segment record
+    (shared / "run.json").write_text(json.dumps({**meta, "paused_s": 0.0, "jobs_at_a_time": 2,  # no per-segment record
+                                                 "git_commit": "0123456789abcdef",  # trained over 3 commits
+                                                 "git_commits": ["aaaaaaaaaaaa", "bbbbbbbbbbbb", "0123456789abcdef"]}))
     lines = runs_lines(scan(tmp_path))
     rows = {(line.split(" | ")[0], line.split(" | ")[1]): line for line in lines if line.startswith("| cartpole")}
     assert rows[("| cartpole_swingup / rad / default", "1")].endswith("| - | 10 * | 166.7 * | - |")
     assert rows[("| cartpole_swingup / rad / default", "2")].endswith("| AMD EPYC (AVX512-BF16) | 1-2 | 10 | 166.7 | 180.2 |")
     assert rows[("| cartpole_swingup / s2r / default", "1")].endswith("| - | 10 | 166.7 | - |")  # transcribed: no wall claim
     assert rows[("| cartpole_swingup / s2r / default", "2")].endswith("| 2 | 10 | 166.7 | - |")
+    assert "| 2026-12-01 | 0123456789ab (+2) | TestCPU |" in rows[("| cartpole_swingup / s2r / default", "2")]
+    assert "| 2026-12-01 | - | TestCPU |" in rows[("| cartpole_swingup / s2r / default", "1")]  # no commit recorded
     assert lines[-1].startswith("\\* recorded before the campaign counted its pauses")
 
 

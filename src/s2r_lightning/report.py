@@ -484,9 +484,9 @@ def runs_lines(runs: list[RunRecord]) -> list[str]:
     out, where recorded)."""
     from s2r_lightning import ledger
 
-    lines = ["| task / agent / setting | seed | precision | source | env steps | date | machine | jobs on the cores "
+    lines = ["| task / agent / setting | seed | precision | source | env steps | date | commit | machine | jobs on the cores "
              "| wall min | env steps/s | learning env steps/s |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     unpaused = False
     for r in runs:
         m = r.meta
@@ -505,11 +505,22 @@ def runs_lines(runs: list[RunRecord]) -> list[str]:
         if m.get("wall_s") and m.get("source") == "run" and "paused_s" not in m:
             wall, rate, unpaused = wall + " *", rate + " *", True
         lines.append(f"| {r.task} / {r.agent} / {r.setting} | {r.seed} | {r.precision} | {r.source} | {m.get('env_steps', '?')} | "
-                     f"{r.date} | {where} | {jobs_cell(m)} | {wall} | {rate} | {learning} |")
+                     f"{r.date} | {commit_cell(m)} | {where} | {jobs_cell(m)} | {wall} | {rate} | {learning} |")
     if unpaused:
         lines += ["", "\\* recorded before the campaign counted its pauses: the wall time includes time the run "
                   "was paused (SIGSTOP), so it overstates the cost."]
     return lines
+
+
+def commit_cell(meta: dict[str, Any]) -> str:
+    """The code a run trained with: its last segment's commit (12 characters, `+dirty` kept), and
+    `(+k)` when its segments ran k other commits; `-` unrecorded (a transcribed run)."""
+    last = meta.get("git_commit")
+    if not last:
+        return "-"
+    others = {c for c in meta.get("git_commits") or [] if c and c != last}
+    short = last[:12] + ("+dirty" if str(last).endswith("+dirty") else "")
+    return short + (f" (+{len(others)})" if others else "")
 
 
 def jobs_cell(meta: dict[str, Any]) -> str:
