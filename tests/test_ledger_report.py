@@ -147,7 +147,7 @@ def test_runs_table_marks_wall_times_that_include_pauses(tmp_path: Path) -> None
     counted = entry(tmp_path, "rad", 2, [0, 100, 300])
     meta = json.loads((counted / "run.json").read_text())
     (counted / "run.json").write_text(json.dumps({**meta, "paused_s": 0.0, "learning_env_steps_per_s": 180.25,
-                                                  "machine": {"cpu": {"model": "AMD EPYC", "flags": ["avx512_bf16"]}},
+                                                  "machine": {"cpu": {"model": "AMD EPYC", "flags": ["avx512_bf16"]}, "cores": 2},
                                                   "jobs_at_a_time": 2, "jobs_at_a_time_per_segment": [None, 1, 2]}))
     entry(tmp_path, "s2r", 1, [0, 200, 500], source="transcribed")
     shared = entry(tmp_path, "s2r", 2, [0, 200, 500])
@@ -158,7 +158,7 @@ def test_runs_table_marks_wall_times_that_include_pauses(tmp_path: Path) -> None
     lines = runs_lines(scan(tmp_path))
     rows = {(line.split(" | ")[0], line.split(" | ")[1]): line for line in lines if line.startswith("| cartpole")}
     assert rows[("| cartpole_swingup / rad / default", "1")].endswith("| - | 10 * | 166.7 * | - |")
-    assert rows[("| cartpole_swingup / rad / default", "2")].endswith("| AMD EPYC (AVX512-BF16) | 1-2 | 10 | 166.7 | 180.2 |")
+    assert rows[("| cartpole_swingup / rad / default", "2")].endswith("| AMD EPYC (AVX512-BF16), 2 cores | 1-2 | 10 | 166.7 | 180.2 |")
     assert rows[("| cartpole_swingup / s2r / default", "1")].endswith("| - | 10 | 166.7 | - |")  # transcribed: no wall claim
     assert rows[("| cartpole_swingup / s2r / default", "2")].endswith("| 2 | 10 | 166.7 | - |")
     assert "| 2026-12-01 | 0123456789ab (+2) | TestCPU |" in rows[("| cartpole_swingup / s2r / default", "2")]

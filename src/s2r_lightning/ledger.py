@@ -114,12 +114,17 @@ def git_commit(repo: Path) -> str | None:
 
 
 def machine() -> dict[str, Any]:
-    """The CPU (model, bf16-relevant flags), the GPU if torch sees one, and the software."""
+    """The CPU (model, bf16-relevant flags), the cores this process may use, the GPU if torch sees
+    one, and the software."""
+    import os
+
     import torch
 
     from s2r_lightning.machine import cpu_info
 
-    info: dict[str, Any] = {"cpu": cpu_info(), "torch": torch.__version__, "python": platform.python_version()}
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    info: dict[str, Any] = {"cpu": cpu_info(), "cores": cores, "torch": torch.__version__,
+                            "python": platform.python_version()}
     if torch.cuda.is_available():
         info["gpu"] = torch.cuda.get_device_name(0)
     return info

@@ -496,7 +496,7 @@ def runs_lines(runs: list[RunRecord]) -> list[str]:
         cpu = mach.get("cpu", {})
         flags = cpu.get("flags", [])
         native = " (AMX)" if "amx_bf16" in flags else " (AVX512-BF16)" if "avx512_bf16" in flags else ""
-        where = mach.get("gpu") or f"{cpu.get('model', '?')}{native}"
+        where = mach.get("gpu") or f"{cpu.get('model', '?')}{native}" + (f", {mach['cores']} cores" if mach.get("cores") else "")
         if others := ledger.other_machines(m):  # resumed elsewhere: the wall time and rates mix them
             where += f" (+{others} other)"
         wall = f"{m['wall_s'] / 60:.0f}" if m.get("wall_s") else "-"
