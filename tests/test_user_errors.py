@@ -388,7 +388,9 @@ def test_report_refuses_an_out_under_a_file(tmp_path: Path, capsys: pytest.Captu
     blocker.write_text("mine\n")
     with pytest.raises(SystemExit) as ex:
         main([str(tmp_path / "runs"), "--out", str(blocker / "report"), "--reps", "10"])
-    assert ex.value.code == f"error: --out='{blocker}/report' lies under the file '{blocker}', not a directory; allowed: a directory path (the file is left as it is)"
+    assert ex.value.code == 2  # a user's mistake
+    assert capsys.readouterr().err.strip().splitlines() == [
+        f"error: --out='{blocker}/report' lies under the file '{blocker}', not a directory; allowed: a directory path (the file is left as it is)"]
     assert blocker.read_text() == "mine\n"
 
 
