@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from s2r_lightning.report import published, published_score, report, scan
+from s2r_lightning.report import aggregate_seeds, published, published_score, report, scan
 
 
 def fake_run(root: Path, task: str, agent: str, seed: int, curve: dict[int, float], setting: str = "default",
@@ -58,7 +58,29 @@ def test_aggregate_iqm_over_two_tasks(tmp_path: Path) -> None:
     assert agg["s2r"]["iqm"] == pytest.approx(0.902, abs=1e-6)  # IQM of {901, 902, 903} x 2 tasks / 1000
     lo, hi = agg["rad"]["ci95"]
     assert lo <= agg["rad"]["iqm"] <= hi and agg["rad"]["runs_per_task"] == 3
+    assert agg["rad"]["seeds"] == {"cartpole_swingup": [1, 2, 3], "cup_catch": [1, 2, 3]}
     assert (tmp_path / "out" / "profiles_100k.png").is_file()
+    assert "| 100k | s2r | 0.902 |" in (tmp_path / "out" / "report.md").read_text()
+
+
+def test_aggregate_counts_the_seeds_every_task_has(tmp_path: Path) -> None:
+    # cartpole has seeds 1-4, cup_catch 3-5: rows pair seeds 3 and 4 across tasks, not cartpole's 1-2
+    for seed in (1, 2, 3, 4):
+        fake_run(tmp_path, "cartpole_swingup", "rad", seed, {100000: 100.0 * seed})
+    for seed in (3, 4):
+        fake_run(tmp_path, "cup_catch", "rad", seed, {100000: 500.0})
+    col = report(tmp_path, tmp_path / "out", [100000], reps=100)["aggregate"]["columns"]["100000"]["rad"]
+    assert col["seeds"] == {"cartpole_swingup": [3, 4], "cup_catch": [3, 4]} and col["runs_per_task"] == 2
+    assert col["iqm"] == pytest.approx(0.45)  # {0.3, 0.4, 0.5, 0.5} less one at each end (seeds 1-2 would give 0.35)
+    assert "| 2 | 3 4 |" in (tmp_path / "out" / "report.md").read_text()
+
+
+def test_aggregate_seeds_without_enough_common_seeds_take_each_tasks_lowest() -> None:
+    assert aggregate_seeds({"a": {5: 1.0, 1: 1.0, 3: 1.0}, "b": {2: 1.0, 4: 1.0}}) == {"a": [1, 3], "b": [2, 4]}
+    # two common seeds of the three needed: each task's three lowest
+    assert aggregate_seeds({"a": {1: 1.0, 2: 1.0, 3: 1.0}, "b": {2: 1.0, 3: 1.0, 9: 1.0}}) == {"a": [1, 2, 3], "b": [2, 3, 9]}
+    assert aggregate_seeds({"a": {4: 1.0, 2: 1.0}, "b": {4: 1.0, 2: 1.0, 7: 1.0}}) == {"a": [2, 4], "b": [2, 4]}
+    assert aggregate_seeds({"a": {1: 1.0}, "b": {}}) == {}
 
 
 def test_published_scores_ship_with_the_package() -> None:

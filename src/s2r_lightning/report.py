@@ -710,6 +710,21 @@ def performance_profiles(scores: dict[str, Any], thresholds: Any, reps: int = 20
     return seeded_interval_estimates(scores, lambda x: rly.score_distributions(x, thresholds), reps=reps, seed=seed)
 
 
+def aggregate_seeds(per_task: dict[str, dict[int, float]]) -> dict[str, list[int]]:
+    """The seeds each task contributes to an aggregate over tasks ({task: {seed: value}} of one
+    agent and column -> {task: seeds}; {} when a task has none). rliable's score matrix needs as
+    many runs on every task, n = the fewest any task has: the seeds every task has where they are
+    n (a row is then one seed on every task), else each task's n lowest seeds, so which runs count
+    never depends on the order they were recorded in."""
+    n = min((len(v) for v in per_task.values()), default=0)
+    if n == 0:
+        return {}
+    common = sorted(set.intersection(*(set(v) for v in per_task.values())))
+    if len(common) >= n:
+        return {t: common[:n] for t in per_task}
+    return {t: sorted(v)[:n] for t, v in per_task.items()}
+
+
 def aggregate(runs: list[RunRecord], columns: list[int], out: Path, reps: int = 2000) -> dict[str, Any]:
     """rliable IQM (95 % stratified-bootstrap CI) per agent and column; performance profiles.
 
@@ -726,16 +741,18 @@ def aggregate(runs: list[RunRecord], columns: list[int], out: Path, reps: int = 
         return result
     for c in columns:
         scores: dict[str, Any] = {}
+        seeds_used: dict[str, dict[str, list[int]]] = {}
         for agent in sorted({r.agent for r in runs}):
-            per_task = []
+            per_task: dict[str, dict[int, float]] = {}
             for t in tasks:
                 members = [r for r in runs if r.agent == agent and r.task == t and r.setting == "default"]
                 chosen = one_per_seed(members, among=[r for r in members if r.at(c) is not None])
-                per_task.append([v for r in chosen if (v := r.at(c)) is not None])
-            n = min(len(v) for v in per_task)
-            if n == 0:
+                per_task[t] = {r.seed: v for r in chosen if (v := r.at(c)) is not None}
+            picked = aggregate_seeds(per_task)
+            if not picked:
                 continue  # an agent without runs on every task at this column is left out
-            scores[agent] = np.array([v[:n] for v in per_task]).T / DMC_MAX_RETURN  # (runs, tasks)
+            seeds_used[agent] = picked
+            scores[agent] = np.array([[per_task[t][s] for s in picked[t]] for t in tasks]).T / DMC_MAX_RETURN  # (runs, tasks)
         if not scores:
             continue
         iqm = lambda x: np.array([metrics.aggregate_iqm(x)])  # noqa: E731
@@ -744,7 +761,8 @@ def aggregate(runs: list[RunRecord], columns: list[int], out: Path, reps: int = 
             p_a, ci_a = seeded_interval_estimates({a: s}, iqm, reps=reps)
             point[a], ci[a] = p_a[a], ci_a[a]
         result["columns"][str(c)] = {
-            a: {"iqm": float(point[a][0]), "ci95": [float(ci[a][0][0]), float(ci[a][1][0])], "runs_per_task": int(s.shape[0])}
+            a: {"iqm": float(point[a][0]), "ci95": [float(ci[a][0][0]), float(ci[a][1][0])], "runs_per_task": int(s.shape[0]),
+                "seeds": seeds_used[a]}
             for a, s in scores.items()
         }
         import matplotlib
@@ -767,6 +785,14 @@ def aggregate(runs: list[RunRecord], columns: list[int], out: Path, reps: int = 
         fig.savefig(out / f"profiles_{c // 1000}k.png", dpi=100)
         plt.close(fig)
     return result
+
+
+def seed_sets_cell(seeds: dict[str, list[int]]) -> str:
+    """{task: seeds} in a table cell: one list where every task gives the same seeds."""
+    lists = {tuple(v) for v in seeds.values()}
+    if len(lists) == 1:
+        return " ".join(map(str, next(iter(lists))))
+    return "; ".join(f"{t}: {' '.join(map(str, v))}" for t, v in seeds.items())
 
 
 def episodes_text(runs: list[RunRecord]) -> str:
@@ -857,10 +883,13 @@ def report(root: Path, out: Path, columns: list[int], reps: int = 2000, docs: Pa
     if agg["columns"]:
         lines += ["## Aggregate (rliable)", "",
                   f"IQM of return / 1000 over {len(agg['tasks'])} tasks ({', '.join(agg['tasks'])}), 95 % stratified-bootstrap CI.", "",
-                  "| env steps | agent | IQM | 95 % CI | runs per task |", "|---|---|---|---|---|"]  # fmt: skip
+                  "Each task gives as many seeds as the task with the fewest: the seeds every task has where they "
+                  "suffice, else each task's lowest.", "",
+                  "| env steps | agent | IQM | 95 % CI | runs per task | seeds |", "|---|---|---|---|---|---|"]  # fmt: skip
         for c, per in agg["columns"].items():
             for a, v in per.items():
-                lines.append(f"| {int(c) // 1000}k | {a} | {v['iqm']:.3f} | {v['ci95'][0]:.3f} – {v['ci95'][1]:.3f} | {v['runs_per_task']} |")
+                lines.append(f"| {int(c) // 1000}k | {a} | {v['iqm']:.3f} | {v['ci95'][0]:.3f} – {v['ci95'][1]:.3f} "
+                             f"| {v['runs_per_task']} | {seed_sets_cell(v['seeds'])} |")
         lines += ["", *(f"![profile]({p.name})" for p in sorted(out.glob("profiles_*.png"))), ""]
     elif "skipped" in agg:
         lines += [f"Aggregate scores: skipped ({agg['skipped']}).", ""]
