@@ -323,3 +323,30 @@ def test_a_ddp_entry_reaches_its_budget_at_its_own_stride(tmp_path: Path) -> Non
     assert ledger.find(tmp_path, key, 100008) is not None  # one rank would end at 100008
     (run,) = scan(tmp_path)
     assert run.ranks == 2 and run.at(100008) == 250.0
+
+
+def test_regroup_swaps_a_default_and_its_variant_and_keeps_what_was_recorded(tmp_path: Path) -> None:
+    root = tmp_path / "results"
+    for seed, (plain, shared) in enumerate([(600, 700), (700, 650)], start=1):
+        entry(root, "s2r", seed, [0, 100, plain], precision="bf16-mixed")
+        entry(root, "s2r", seed, [0, 100, shared], precision="bf16-mixed", variant="shared_crop")
+    old = {e.key: e.path.joinpath("eval.csv").read_text() for e in ledger.entries(root)}
+    shared = [e for e in ledger.entries(root) if e.key.variant == "shared_crop"]
+    with pytest.raises(ValueError, match="is there already"):  # the default's seeds still hold the place
+        ledger.regroup(shared[0], root, variant="", overrides=[], why="x")
+    assert [e.key.variant for e in ledger.entries(root)].count("shared_crop") == 2  # nothing moved
+    for e in [e for e in ledger.entries(root) if e.key.variant == ""]:
+        ledger.regroup(e, root, variant="independent_crop", overrides=["agent.share_next_crop=false"], why="old default")
+    for e in shared:
+        ledger.regroup(e, root, variant="", overrides=[], why="the new default")
+    assert not (root / "cartpole_swingup" / "s2r+shared_crop").exists()  # emptied group folders go
+    moved = {e.key: e for e in ledger.entries(root)}
+    assert set(moved) == {ledger.Key("cartpole_swingup", "s2r", s, "default", v) for s in (1, 2) for v in ("", "independent_crop")}
+    first = moved[ledger.Key("cartpole_swingup", "s2r", 1)]
+    assert first.path == root / "cartpole_swingup" / "s2r" / "default" / "bf16-mixed" / "seed_1"
+    assert first.path.joinpath("eval.csv").read_text() == old[ledger.Key("cartpole_swingup", "s2r", 1, "default", "shared_crop")]
+    assert first.meta["regrouped"][0]["from"] == {"variant": "shared_crop", "overrides": []}
+    assert first.meta["regrouped"][0]["why"] == "the new default" and first.meta["overrides"] == []
+    summary = summarise(scan(root), [100000], reps=100)
+    vs = summary["cartpole_swingup/s2r+independent_crop/default"]["columns"]["100000"]["vs_base"]
+    assert vs["seeds"] == [1, 2] and vs["mean"] == pytest.approx((-100 + 50) / 2)

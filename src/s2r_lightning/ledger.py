@@ -18,6 +18,10 @@ One entry is a folder `<root>/<task>/<agent>[+<variant>]/<setting>/<precision>/s
   entropy, gradient norms, S2R's NLLs beside their baselines) over each evaluation interval
   (runs only; s2r_lightning.diagnostics).
 
+When a default changes, `regroup` moves the entries of the old default into a variant group (and
+a variant's into the default's), recording the move in their run.json; what they ran stays in
+their config.yaml and command.
+
 `read(root)` returns every entry as a `report.RunRecord`, so `make report RUNS=<root>` builds
 its tables and curves from the ledger exactly as from run directories.
 """
@@ -276,6 +280,33 @@ def record(run_dir: Path, root: Path, key: Key, *, command: list[str], overrides
         shutil.rmtree(old)
     else:
         tmp.rename(dest)
+    return dest
+
+
+def regroup(entry: Entry, root: Path, *, variant: str, overrides: list[str], why: str) -> Path:
+    """Move `entry` into the group of `variant` ("" = its agent as shipped) with `overrides`, when a
+    default changed and the runs of the old default become a variant (or a variant becomes the
+    default): its numbers, config.yaml and command stay as recorded; run.json gets the new variant
+    and overrides and appends {from, why, date} to its `regrouped` list. Returns the new folder.
+    Refused (ValueError) where an entry of the new key and precision already exists."""
+    meta = dict(entry.meta)
+    old_label = entry.key.label
+    meta["regrouped"] = [*meta.get("regrouped", []), {
+        "from": {"variant": meta.get("variant", ""), "overrides": list(meta.get("overrides", []))}, "why": why,
+        "date": dt.datetime.now(dt.timezone.utc).strftime("%Y-%m-%d")}]
+    meta["variant"], meta["overrides"] = variant, list(overrides)
+    new = Entry(entry.path, meta, entry.evals)
+    dest = new.key.folder(root, str(meta.get("precision")))
+    if dest.exists():
+        raise ValueError(f"{dest}: an entry of {new.key.label} seed {new.key.seed} in this precision is there already; "
+                         f"{old_label}'s entry {entry.path} is left where it is")
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    (entry.path / RUN_JSON).write_text(json.dumps(meta, indent=1, sort_keys=True) + "\n")
+    entry.path.rename(dest)
+    for folder in entry.path.parents:  # the emptied group folders (never `root` or above)
+        if folder == Path(root) or Path(root) not in folder.parents or any(folder.iterdir()):
+            break
+        folder.rmdir()
     return dest
 
 
