@@ -179,11 +179,16 @@ def test_generalisation_table_from_the_entries(tmp_path: Path) -> None:
     runs = scan(tmp_path)
     assert [r.generalisation.keys() for r in runs if r.agent == "rad"] == [{"default", "image"}] * 2
     lines = generalisation_lines(runs)
-    assert lines[0] == ("| task | agent | trained on | last evaluation in training | final checkpoint on default | "
+    assert lines[0] == ("| task | agent | trained on | env steps | last evaluation in training | final checkpoint on default | "
                         "final checkpoint on image |")
-    assert lines[2:] == ["| cartpole_swingup | rad | image | 400 ± 100 (s1: 300, s2: 500) | 150 ± 50 (s1: 200, s2: 100) "
+    assert lines[2:] == ["| cartpole_swingup | rad | image | 100,000 | 400 ± 100 (s1: 300, s2: 500) | 150 ± 50 (s1: 200, s2: 100) "
                          "| 390 ± 100 (s1: 290, s2: 490) |"]
     assert generalisation_lines([r for r in runs if r.agent == "s2r"]) == []
+    # seeds whose final checkpoints stand at different env steps: each seed's step is named
+    d = tmp_path / "cartpole_swingup" / "rad" / "default" / "32-true" / "seed_2"
+    (d / "eval.csv").write_text("env_step,updates,episodes,return_mean,return_std\n0,,,0,\n150000,,,500,\n")
+    row = generalisation_lines(scan(tmp_path))[2]
+    assert "| image | s1: 100,000, s2: 150,000 | 400 ± 100 (s1: 300, s2: 500) |" in row
 
 
 def test_pairing_takes_rad_s_run_in_the_agent_s_precision(tmp_path: Path) -> None:

@@ -592,14 +592,19 @@ def generalisation_lines(runs: list[RunRecord]) -> list[str]:
         per = ", ".join(f"s{k}: {v:.0f}" for k, v in sorted(values.items()))
         return f"{_pm(mean, se, len(values))} ({per})"
 
-    lines = ["| task | agent | trained on | last evaluation in training | " + " | ".join(f"final checkpoint on {s}" for s in settings) + " |",
-             "|---|---|---|---|" + "---|" * len(settings)]
+    lines = ["| task | agent | trained on | env steps | last evaluation in training | "
+             + " | ".join(f"final checkpoint on {s}" for s in settings) + " |",
+             "|---|---|---|---|---|" + "---|" * len(settings)]
     for group in groups:
         members = one_per_seed([r for r in runs if r.group == group and r.generalisation])
         last = {r.seed: r.evals[max(r.evals)] for r in members if r.evals}
         cols = [cell({r.seed: float(r.generalisation[s]["episode_return_mean"]) for r in members if s in r.generalisation})
                 for s in settings]
-        lines.append(f"| {group[0]} | {group[1]} | {group[2]} | {cell(last)} | " + " | ".join(cols) + " |")
+        # each seed's final checkpoint is at its own last evaluation: name the steps where they differ
+        steps = {r.seed: int(max(r.evals)) for r in members if r.evals}
+        at = (f"{next(iter(set(steps.values()))):,}" if len(set(steps.values())) == 1
+              else ", ".join(f"s{k}: {v:,}" for k, v in sorted(steps.items())) or "-")
+        lines.append(f"| {group[0]} | {group[1]} | {group[2]} | {at} | {cell(last)} | " + " | ".join(cols) + " |")
     return lines
 
 
