@@ -116,7 +116,7 @@ test: $(STAMP) ## the test suite without the slow tier (what CI runs) [TEST_WORK
 test-fast: $(STAMP) ## unit tests only, no training runs (day-to-day; minutes)
 	$(PYTEST) -m "not slow and not integration"
 
-test-all: $(STAMP) ## fast + slow tests (full smoke runs, resume, DDP)
+test-all: $(STAMP) ## every test: make test's plus the slow tier (full smoke runs of every agent and setting)
 	$(PYTEST)
 
 lint: $(STAMP) ## ruff

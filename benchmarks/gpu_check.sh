@@ -6,9 +6,9 @@
 #   bash benchmarks/gpu_check.sh            # writes gpu_check.md (and .json) to $OUT or ./runs/gpu_check
 #   bash benchmarks/gpu_check.sh --record   # also appends the markdown block to docs/benchmarks.md
 #   bash benchmarks/gpu_check.sh --quick    # 2k env steps of S2R: the pipeline only (never recorded)
-# On the lent device machines (torch and lightning installed, dm-control / mujoco / hydra not):
-# carry wheels in .whl/ (see the device README); they are installed to /tmp/site when present.
-# EGL / OpenGL libraries carried as .gl/*.deb are unpacked first when present. The run
+# On an offline machine with torch and lightning but without dm-control / mujoco / hydra: put
+# their wheels in .whl/ (installed to /tmp/site when present) and any missing EGL / OpenGL
+# loader packages as .gl/*.deb (unpacked first when present). The run
 # directories (checkpoints of ~150 MB) go to $GPU_CHECK_RUNS (default: a temporary folder when
 # $OUT is set, else $OUT_DIR); $OUT gets only the figures and the S2R run's metrics / evaluations.
 # A dry run of the script's plumbing on a CPU machine (not a GPU check; nothing is recorded):
@@ -31,7 +31,7 @@ mkdir -p "$OUT_DIR" "$RUNS"
 rm -rf "$RUNS/smoke" "$RUNS/s2r_cup_catch_20k"  # this script's own runs from a previous check
 PY="${PYTHON:-python3}"
 export MUJOCO_GL="${MUJOCO_GL:-egl}" PYTHONUNBUFFERED=1
-if compgen -G ".gl/*.deb" >/dev/null; then  # carried EGL / OpenGL loaders (the device README)
+if compgen -G ".gl/*.deb" >/dev/null; then  # EGL / OpenGL loaders shipped beside the checkout
   for f in .gl/*.deb; do dpkg -x "$f" /; done
   ldconfig
 fi

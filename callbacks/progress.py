@@ -61,15 +61,18 @@ class EnvStepProgress(L.Callback):
     rate of the phase the run is in, elapsed time and ETA (callbacks/eta.py: "measuring" until
     the update phase has a rate; evaluations still due are added at their measured duration),
     updates, episodes and the last training return. Every evaluation is one line
-    (`eval at env step N: mean +- std`); the run ends with a summary line.
+    (`eval at env step N: mean +- std`); the run ends with a summary line. `progress=False`
+    (`logger.progress=false`, `logger=quiet`): no bar and no progress lines, the evaluation lines
+    and the summary still.
     """
 
     def __init__(self, budget_env_steps: int, *, every_s: float = 2.0, run_dir: str | None = None,
-                 window_s: float = 120.0, tty: bool | None = None) -> None:
+                 window_s: float = 120.0, tty: bool | None = None, progress: bool = True) -> None:
         self.budget = budget_env_steps
         self.every_s = every_s
         self.run_dir = run_dir
-        self.tty = sys.stdout.isatty() if tty is None else tty
+        self.progress = progress
+        self.tty = (sys.stdout.isatty() if tty is None else tty) and progress
         self.window_s = window_s
         self._eta = EtaEstimator(budget_env_steps, window_s=window_s)
         self._t0 = 0.0
@@ -111,7 +114,7 @@ class EnvStepProgress(L.Callback):
             self._eval_s.append((now - self._prev_batch_end) / new_evals)
         self._prev_batch_end = now
         self._report_evals(trainer, pl_module)
-        if now - self._last_print >= self.every_s:
+        if self.progress and now - self._last_print >= self.every_s:
             self._last_print = now
             self._eta.add(now, pl_module.counters.total_env_steps, pl_module.counters.updates)
             self._show(pl_module, now)
@@ -122,7 +125,8 @@ class EnvStepProgress(L.Callback):
         now = time.perf_counter()
         self._eta.add(now, pl_module.counters.total_env_steps, pl_module.counters.updates)
         self._report_evals(trainer, pl_module)
-        self._show(pl_module, now)
+        if self.progress:
+            self._show(pl_module, now)
         if self._bar is not None:
             self._bar.close()
         history = self._evaluation_history(trainer)

@@ -28,6 +28,18 @@ def test_cli_prints_progress_eval_lines_and_a_summary(tmp_path: Path) -> None:
     assert not [ln for ln in (proc.stdout + proc.stderr).splitlines() if any(n in ln for n in noise)]
 
 
+def test_quiet_logging_keeps_the_evaluation_lines_and_the_summary(tmp_path: Path) -> None:
+    run_dir = tmp_path / "run"
+    args = [a for a in TINY if not a.startswith("logger.progress")] + ["logger=quiet", "logger.progress_every_s=0.01"]
+    proc = subprocess.run([sys.executable, "-m", "s2r_lightning.train", *args, "agent=rad", f"run_dir={run_dir}"],
+                          cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    lines = proc.stdout.splitlines()
+    assert [ln.split(":")[0] for ln in lines if ln.startswith("eval at")] == [f"eval at env step {s}" for s in (0, 80, 160)]
+    assert not [ln for ln in lines if ln.startswith("env steps ")]  # no progress lines
+    assert lines[-1].startswith("done: 160 env steps | final eval") and str(run_dir) in lines[-1]
+
+
 def test_eval_csv_tensorboard_hparams_and_no_counter_curves(tmp_path: Path) -> None:
     import csv
 

@@ -1,4 +1,4 @@
-"""Faults a run directory must survive (issue 10): crashes before the first checkpoint, two
+"""Faults a run directory must survive: crashes before the first checkpoint, two
 launches at once, checkpoint files that are not checkpoints, orphaned temporary files."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-# CI / batch jobs: the same files, no progress lines.
+# CI / batch jobs: the same files, no progress lines (each evaluation's line and the end summary still print).
 defaults:
   - default
   - _self_

@@ -362,7 +362,8 @@ PATH_KEYS = ("task", "agent", "setting", "seed", "run_dir")
 
 def _keys_outside_path() -> list[str]:
     """Keys of train.yaml's override_dirname exclude_keys that the default run_dir path does not
-    hold either (logger, preset, trainer.threads, resume): a job's folder does not show them."""
+    hold either (logger, preset, trainer.threads, resume, steps, eval.every, checkpoint.every): a
+    job's folder does not show them."""
     return [k for k in _override_dirname_excluded() if k not in PATH_KEYS and not k.startswith("hydra")]
 
 

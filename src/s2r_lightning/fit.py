@@ -342,8 +342,9 @@ def _train(cfg: DictConfig, early: EarlySignals, extra_callbacks: list[L.Callbac
     )
     # first: its handlers replace Lightning's before any on_train_start (the step-0 evaluation)
     callbacks: list[L.Callback] = [graceful.first()]
-    if cfg.logger.progress:
-        callbacks.append(EnvStepProgress(int(cfg.steps), every_s=float(cfg.logger.progress_every_s), run_dir=str(cfg.run_dir)))
+    # without progress lines the evaluations' lines and the end summary still print
+    callbacks.append(EnvStepProgress(int(cfg.steps), every_s=float(cfg.logger.progress_every_s), run_dir=str(cfg.run_dir),
+                                     progress=bool(cfg.logger.progress)))
     callbacks += [TrainEpisodeLogger(), build.target_ema(cfg)]
     beta = build.beta_callback(cfg)
     if beta is not None:

@@ -1,5 +1,6 @@
 # The same sweep on this machine through submitit's local executor (one subprocess per job, all
-# run concurrently): `make sweep LAUNCHER=local ...`. Two cores: keep sweeps small here.
+# run concurrently): `make sweep LAUNCHER=local ...`. Every job starts at once: keep a sweep within
+# the machine's cores (each job gets `cpus_per_task` threads).
 defaults:
   - submitit_local
 timeout_min: 1440

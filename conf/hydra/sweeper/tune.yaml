@@ -1,8 +1,9 @@
 # make tune: an Optuna (TPE) search over a short budget, maximising the final evaluation's mean
 # return (what the training entry point returns). Needs the `tune` extra (hydra-optuna-sweeper).
 # Each trial is a training run with its own run_dir (the sampled values are appended to the path).
-# The search space below suits S2R; for another agent, replace it on the command line, e.g.
-#   hydra.sweeper.params="{agent.critic_lr: 'tag(log, interval(1e-4, 3e-3))'}"
+# The search space below suits S2R. An override cannot take keys out of it (Hydra merges into
+# params), so for another agent copy this file under a name of your own, DIR/hydra/sweeper/NAME.yaml,
+# with its own params, and run `python -m s2r_lightning.train -m --config-dir DIR hydra/sweeper=NAME ...`.
 defaults:
   - optuna
 
