@@ -70,7 +70,7 @@ def test_crop_float_and_full_size() -> None:
     x = images().float()
     out, off = random_crop(x, 12)
     assert torch.equal(out, x) and off.abs().sum() == 0
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="crop size 13 exceeds image 12x12"):
         random_crop(x, 13)
     with pytest.raises(ValueError, match="offsets"):
         random_crop(x, 8, offsets=torch.tensor([[0, 5]] * 6))
@@ -88,7 +88,7 @@ def test_random_translate_places_image_exactly() -> None:
         torch.zeros(3000, 1, 10, 10), 14, generator=torch.Generator().manual_seed(0)
     )
     assert set(many.flatten().tolist()) == {0, 1, 2, 3, 4}
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="translate canvas 9 is smaller than image 10x10"):
         random_translate(x, 9)
 
 

@@ -126,6 +126,12 @@ def test_drq_uses_online_trunk_and_target_critic(monkeypatch: pytest.MonkeyPatch
     _perturb(other.critic_target, 7)
     moved = _run_update(other, views, next_views, batch, monkeypatch)["critic_loss"]
     assert abs(float(base) - float(moved)) > 1e-4
+    # a' comes from the online actor head: another head gives another target, so another loss
+    head = copy.deepcopy(mod)
+    _perturb(head.actor_encoder.head, 8)
+    _perturb(head.actor, 9)
+    by_head = _run_update(head, views, next_views, batch, monkeypatch)["critic_loss"]
+    assert abs(float(base) - float(by_head)) > 1e-4
 
 
 def test_drq_gradient_routing_matches_rad() -> None:

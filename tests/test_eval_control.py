@@ -47,9 +47,11 @@ def scripted_returns(monkeypatch: pytest.MonkeyPatch, score: Any) -> None:
 
 def test_best_checkpoint_follows_the_best_evaluation_and_its_state_knows_it(tmp_path: Path) -> None:
     run_dir = tmp_path / "run"
-    out = train(compose_cfg([*TINY, *STATE, f"run_dir={run_dir}", "checkpoint.save_best=true"]))
+    # cartpole's dense reward: the evaluations differ, so "best" is a choice (cup_catch's are all 0)
+    out = train(compose_cfg([*TINY, *STATE, "task=cartpole_swingup", f"run_dir={run_dir}", "checkpoint.save_best=true"]))
     rows = eval_rows(run_dir)
-    assert [s for s, _ in rows] == [0, 40, 80, 120, 160]
+    # the random-action phase (10 policy steps x action repeat 8) runs past 40 in one go: no row there
+    assert [s for s, _ in rows] == [0, 80, 120, 160] and len({r for _, r in rows}) > 1
     best_step, best_value = max(rows, key=lambda r: (r[1], -r[0]))  # the first of equal maxima
     state = ckpt_state(run_dir / "checkpoints" / "best.ckpt")
     assert state["env_step"] == best_step

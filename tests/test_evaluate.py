@@ -19,7 +19,8 @@ from s2r_lightning.train import train
 @pytest.fixture(scope="module")
 def trained(tmp_path_factory: pytest.TempPathFactory) -> Path:
     run_dir = tmp_path_factory.mktemp("ev") / "run"
-    train(compose_cfg([*TINY, "agent=s2r", "task=cup_catch", f"run_dir={run_dir}", "eval.video=false"]))
+    # cartpole's dense reward: two evaluations that took different actions return different sums
+    train(compose_cfg([*TINY, "agent=s2r", "task=cartpole_swingup", f"run_dir={run_dir}", "eval.video=false"]))
     return run_dir
 
 
@@ -73,7 +74,7 @@ def test_cli_is_deterministic_and_refuses_non_checkpoints(trained: Path, tmp_pat
     ckpt = str(trained / "checkpoints" / "last.ckpt")
     a = json.loads(_evaluate(ckpt, "--episodes", "1", cwd=tmp_path).stdout.strip().splitlines()[-1])
     b = json.loads(_evaluate(ckpt, "--episodes", "1", cwd=tmp_path).stdout.strip().splitlines()[-1])
-    assert a["returns"] == b["returns"]
+    assert a["returns"] == b["returns"] and a["returns"][0] > 0
     bad = tmp_path / "bad.ckpt"
     bad.write_bytes(b"nope")
     proc = _evaluate(str(bad), cwd=tmp_path)

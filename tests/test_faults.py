@@ -136,8 +136,16 @@ def test_a_second_process_is_refused_while_the_first_holds_the_directory(tmp_pat
 
 
 def test_the_lock_dies_with_its_process(tmp_path: Path) -> None:
-    code = f"from s2r_lightning.rundir import RunDirLock; RunDirLock({str(tmp_path)!r}).acquire(); import os; os._exit(0)"
-    subprocess.run([sys.executable, "-c", code], check=True, timeout=60)
+    code = (f"from s2r_lightning.rundir import RunDirLock; RunDirLock({str(tmp_path)!r}).acquire(); "
+            "print('held', flush=True); import sys; sys.stdin.read(); import os; os._exit(0)")
+    child = subprocess.Popen([sys.executable, "-c", code], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    try:
+        assert child.stdout is not None and child.stdout.readline().strip() == "held"
+        with pytest.raises(rundir.RunDirError, match="in use by another process"):
+            rundir.RunDirLock(tmp_path).acquire()  # the live owner holds it
+    finally:
+        child.kill()  # dies without releasing anything itself
+        child.wait(timeout=60)
     lock = rundir.RunDirLock(tmp_path)
     lock.acquire()  # no stale lock: the kernel released it when the owner died
     lock.release()

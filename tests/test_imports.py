@@ -85,6 +85,7 @@ def _path(edges: dict[str, set[str]], start: str, goal: str) -> list[str] | None
 def test_no_module_level_import_circle() -> None:
     mods = _modules()
     top, _ = _imports(mods)
+    assert len(mods) > 30 and sum(map(len, top.values())) > 30  # the package was found and parsed
     circles = []
     for a in mods:
         for b in top[a]:

@@ -160,7 +160,8 @@ def test_actor_update_frequency_and_counter() -> None:
     )
 
 
-def test_targets_move_only_by_ema() -> None:
+def test_targets_are_not_moved_by_an_update() -> None:
+    """(Their EMA steps are the target-EMA callback's: test_target_ema_callback_taus_and_frequency.)"""
     m = make_module()
     before = [p.detach().clone() for p in m.critic_target.parameters()]
     m.update(random_batch())

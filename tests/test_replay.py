@@ -152,7 +152,7 @@ def test_matches_naive_reference(seed: int, frame_stack: int, n_step: int, capac
         assert set(ids.tolist()) == ref.present(capacity)
         assert len(buf) == len(ids)
         if not len(ids):
-            with pytest.raises(ValueError):
+            with pytest.raises(ValueError, match="cannot sample 4 from a replay with 0 transitions"):
                 buf.sample(4)
             continue
         assert_matches(buf, ref, ids, buf._gather(ids))
@@ -290,7 +290,7 @@ def test_memmap_a_write_killed_halfway_leaves_its_slot_untrusted(tmp_path) -> No
     t = state["t"]
     assert t > 30  # wrapped: the next write's position holds slot t - 30, still in the buffer
     # the process dies inside the next write: its frame is on disk, its action never arrives
-    with pytest.raises(RuntimeError):
+    with pytest.raises(RuntimeError, match="size"):  # the shape mismatch, not some other failure
         buf._storage.write(t % 30, t, np.full(FRAME, 255, np.uint8), np.zeros(5, np.float32))
     buf.flush()
     del buf
@@ -336,7 +336,7 @@ def test_add_errors_name_the_field() -> None:
         buf.add(np.zeros(3, np.float32), 0.0, frame, False, False)
     with pytest.raises(ValueError, match="reward"):
         buf.add(action, np.zeros(2), frame, False, False)
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="cannot sample 4 from a replay with 0 transitions"):
         buf.sample(4)  # nothing sampleable yet
 
 
