@@ -60,7 +60,9 @@ def test_one_per_seed_prefers_the_groups_precision_then_the_newest() -> None:
 def test_iqm_ci_and_paired_by_hand() -> None:
     point, lo, hi = iqm_ci([10.0, 20.0, 30.0, 40.0], reps=500)
     assert point == pytest.approx(25.0)  # the mean of the middle half
-    assert 10.0 <= lo <= point <= hi <= 40.0
+    assert (lo, hi) == (10.0, 40.0)  # 4 seeds: the 2.5 % tails hold a resample's extreme IQM
+    point5, lo5, hi5 = iqm_ci([10.0, 20.0, 30.0, 40.0, 50.0], reps=2000)
+    assert point5 == pytest.approx(30.0) and 10.0 < lo5 < point5 < hi5 < 50.0  # from 5 seeds: narrower
     assert iqm_ci([7.0]) == (7.0, None, None)  # one seed: no interval
     assert paired({1: 5.0}, {2: 3.0}) is None
     assert paired({1: 5.0, 2: 1.0}, {1: 3.0, 2: 2.0})["ahead"] == 1
@@ -111,7 +113,7 @@ def test_the_iqm_is_shown_from_four_seeds(tmp_path: Path) -> None:
     entry(tmp_path, "rad", 4, [0, 50, 1000.0])
     col = summarise(scan(tmp_path), [100000], reps=200)["cartpole_swingup/rad/default"]["columns"]["100000"]
     assert col["iqm"] == pytest.approx(250.0)  # the middle two of 100, 200, 300, 1000
-    assert col["iqm_lo"] <= col["iqm"] <= col["iqm_hi"]
+    assert (col["iqm_lo"], col["iqm_hi"]) == (100.0, 1000.0)  # at 4 seeds the interval is the range
 
 
 def test_every_pair_against_rad_is_listed_with_its_precisions(tmp_path: Path) -> None:

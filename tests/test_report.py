@@ -57,7 +57,8 @@ def test_aggregate_iqm_over_two_tasks(tmp_path: Path) -> None:
     agg = result["aggregate"]["columns"]["100000"]
     assert agg["s2r"]["iqm"] == pytest.approx(0.902, abs=1e-6)  # IQM of {901, 902, 903} x 2 tasks / 1000
     lo, hi = agg["rad"]["ci95"]
-    assert lo <= agg["rad"]["iqm"] <= hi and agg["rad"]["runs_per_task"] == 3
+    assert agg["rad"]["iqm"] == pytest.approx(0.52) and agg["rad"]["runs_per_task"] == 3
+    assert 0.51 <= lo < 0.52 < hi <= 0.53  # a stratified bootstrap of 510-530: within the runs' range, not a point
     assert agg["rad"]["seeds"] == {"cartpole_swingup": [1, 2, 3], "cup_catch": [1, 2, 3]}
     assert (tmp_path / "out" / "profiles_100k.png").is_file()
     assert "| 100k | s2r | 0.902 |" in (tmp_path / "out" / "report.md").read_text()

@@ -21,8 +21,8 @@ results-ledger entry (a folder holding run.json: s2r_lightning.ledger), groups t
   changes the seeds it averages; the published 100k / 500k points marked) and one grid of all tasks;
 - per group and column: the values per seed (with each run's precision), the IQM over seeds with
   a 95 % bootstrap CI (rliable: scipy's trim_mean(0.25), which drops floor(n/4) seeds at each end;
-  shown from MIN_IQM_SEEDS seeds, as with fewer it trims nothing and its percentile interval is
-  the seeds' range), and, for every agent with a `rad` group on the same task and
+  shown from MIN_IQM_SEEDS seeds, as with fewer it trims nothing; at 4 seeds its percentile
+  interval is still the seeds' range, from 5 it is narrower), and, for every agent with a `rad` group on the same task and
   setting, the paired-by-seed difference (agent minus RAD: mean +- s.e. of the per-seed
   differences, and in how many seeds the agent is ahead; RAD's run of a seed in the agent's
   precision where it has one); for a variant group (`agent+variant`) also the paired difference to
@@ -240,7 +240,8 @@ def one_per_seed(members: list[RunRecord], among: list[RunRecord] | None = None)
 
 
 #: the fewest seeds the table shows an IQM for: below 4, trim_mean(0.25) trims nothing (the IQM is
-#: the mean) and the 95 % percentile interval of the bootstrap is the seeds' range
+#: the mean). The 95 % percentile interval of the bootstrap is the seeds' range up to 4 seeds (a
+#: resample with 3 of its 4 draws the lowest seed has probability 13/256 > 2.5 %), narrower from 5
 MIN_IQM_SEEDS = 4
 
 
@@ -818,7 +819,7 @@ STATS_TEXT = (
     "per seed: f = 32-true, b = bf16-mixed, t = transcribed (a run recorded before the ledger, its directory gone); "
     "IQM: rliable's interquartile mean over seeds (scipy's trim_mean "
     f"at 0.25: floor(n/4) seeds cut at each end) with a 95 % percentile-bootstrap CI, from {MIN_IQM_SEEDS} seeds "
-    "(with fewer it trims nothing and its interval is the seeds' range); paired: the agent minus RAD over the "
+    "(with fewer it trims nothing; at 4 seeds its interval is still the seeds' range); paired: the agent minus RAD over the "
     "seeds both have (RAD's run in the agent's precision where it has one), mean ± s.e. of the differences "
     "(seeds where the agent is ahead), each pair listed below the tables."
 )
