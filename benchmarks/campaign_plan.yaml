@@ -10,27 +10,24 @@ defaults:
 jobs_at_a_time: auto       # from the measurements of this machine class in benchmarks/concurrency/ (1 if none):
                            # `python benchmarks/concurrency.py --record` measures a machine
 variants:                  # named override sets; a variant's runs are their own ledger group
-  shared_crop: [agent.share_next_crop=true]   # s'_j cropped at s_j's offset
+  independent_crop: [agent.share_next_crop=false]   # s'_j cropped at its own random offset (RAD's convention)
 jobs:
   # 1. cartpole_swingup, S2R against RAD, seeds 1-5, interleaved so a partial campaign stays paired
   - {task: cartpole_swingup, agent: s2r, seed: 1}
   - {task: cartpole_swingup, agent: rad, seed: 1}
-  # RAD's seeds 3-4 ahead of S2R's: on a 2-core CPU without native bf16 a RAD run (~2.7 h in
-  # 32-true) can finish between interruptions that lose the run directories, an S2R run (~5.5 h)
-  # cannot. With native bf16 (an AVX512-BF16 EPYC: S2R ~10 env steps/s) an S2R run fits in ~2.5 h,
-  # so S2R's seed 2 comes before RAD's seed 5 (RAD is three seeds ahead); with --stop-after the
-  # campaign starts the first job expected to finish in time. A started job is resumed where it
-  # stands when its turn comes.
+  # RAD's seeds 3-4 ahead of S2R's: a RAD run takes about half an S2R run's time, so on a slow CPU
+  # it finishes within a shorter stretch of machine time; with --stop-after the campaign starts the
+  # first job expected to finish in time. A started job is resumed where it stands when its turn comes.
   - {task: cartpole_swingup, agent: rad, seed: 3}
   - {task: cartpole_swingup, agent: rad, seed: 4}
   - {task: cartpole_swingup, agent: s2r, seed: 2}
   - {task: cartpole_swingup, agent: rad, seed: 5}
   - {task: cartpole_swingup, agent: rad, seed: 2}
-  # 2. the next-latent target (s'_j cropped like s_j), paired with the default by seed: its seed 1
-  # early, since the convention it decides is what seeds 4-5 are run in
-  - {task: cartpole_swingup, agent: s2r, variant: shared_crop, seed: 1}
+  # 2. the next-latent target's crop, paired by seed: S2R's default crops s'_j at s_j's offset
+  # (docs/fidelity.md has the A/B that chose it); independent crops, RAD's convention, as the variant
+  - {task: cartpole_swingup, agent: s2r, variant: independent_crop, seed: 1}
   - {task: cartpole_swingup, agent: s2r, seed: 3}
-  - {task: cartpole_swingup, agent: s2r, variant: shared_crop, seed: [2, 3]}
+  - {task: cartpole_swingup, agent: s2r, variant: independent_crop, seed: [2, 3]}
   - {task: cartpole_swingup, agent: s2r, seed: 4}
   - {task: cartpole_swingup, agent: s2r, seed: 5}
   # 3. the main command's task

@@ -5,6 +5,9 @@ defaults:
   - _self_
 name: s2r
 augment: crop
+# s'_j cropped at s_j's offset: with RAD's independent crops part of the next-latent target moves
+# by an offset no predictor can know (docs/fidelity.md: the paired A/B that chose this)
+share_next_crop: true
 # RAD's scripts lower the learning rates per task (cheetah_run: 2e-4): the task's value where it
 # sets one (conf/task/*.yaml), else 1e-3. A value given on the command line wins.
 actor_lr: ${s2r_or:${task.actor_lr},1.0e-3}

@@ -353,7 +353,7 @@ def summarise(runs: list[RunRecord], columns: list[int], reps: int = 2000) -> di
 
 
 def own_agent_key(e: dict[str, Any]) -> str:
-    """The summary key of a variant group's own agent (`s2r+shared_crop` -> `s2r`); "" for a plain agent."""
+    """The summary key of a variant group's own agent (`s2r+independent_crop` -> `s2r`); "" for a plain agent."""
     return f"{e['task']}/{e['agent'].split('+')[0]}/{e['setting']}" if "+" in e["agent"] else ""
 
 

@@ -15,9 +15,8 @@ agent:
   log_prob_correction: exact
   augment: crop
   crop_size: 84
-  share_next_crop: true
+  share_next_crop: false
   shift_pad: 4
-  translate_size: null
   feature_tanh: false
   critic_views: 1
   target_views: 1
@@ -77,7 +76,7 @@ logger:
   wandb: null
 seed: 3
 steps: 100000
-run_dir: /root/s2r-runs/campaign/cartpole_swingup/s2r+shared_crop/default/bf16-mixed/seed_3
+run_dir: /root/s2r-runs/campaign/cartpole_swingup/s2r/default/bf16-mixed/seed_3
 resume: auto
 allow_config_change: false
 env:
