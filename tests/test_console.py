@@ -10,14 +10,21 @@ from pathlib import Path
 from helpers import TINY
 
 
-def test_cli_prints_progress_eval_lines_and_a_summary(tmp_path: Path) -> None:
-    run_dir = tmp_path / "run"
-    args = [a for a in TINY if not a.startswith("logger.progress")] + ["logger.progress=true", "logger.progress_every_s=0.01"]
-    proc = subprocess.run([sys.executable, "-m", "s2r_lightning.train", *args, "agent=rad", f"run_dir={run_dir}"],
+def _train_rad(tmp_path: Path, logging: list[str]) -> tuple[subprocess.CompletedProcess[str], list[str]]:
+    """A tiny RAD run through the CLI with `logging` in place of TINY's logger.progress: (process,
+    stdout lines), after checking it succeeded and printed one line per evaluation."""
+    args = [a for a in TINY if not a.startswith("logger.progress")] + logging + ["logger.progress_every_s=0.01"]
+    proc = subprocess.run([sys.executable, "-m", "s2r_lightning.train", *args, "agent=rad", f"run_dir={tmp_path / 'run'}"],
                           cwd=tmp_path, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr[-2000:]
     lines = proc.stdout.splitlines()
     assert [ln.split(":")[0] for ln in lines if ln.startswith("eval at")] == [f"eval at env step {s}" for s in (0, 80, 160)]
+    return proc, lines
+
+
+def test_cli_prints_progress_eval_lines_and_a_summary(tmp_path: Path) -> None:
+    run_dir = tmp_path / "run"
+    proc, lines = _train_rad(tmp_path, ["logger.progress=true"])
     progress = [ln for ln in lines if ln.startswith("env steps ")]
     assert progress and all("ETA" in ln and "elapsed" in ln for ln in progress)
     # the first line comes after the random phase: its rate would not predict the updates
@@ -30,12 +37,7 @@ def test_cli_prints_progress_eval_lines_and_a_summary(tmp_path: Path) -> None:
 
 def test_quiet_logging_keeps_the_evaluation_lines_and_the_summary(tmp_path: Path) -> None:
     run_dir = tmp_path / "run"
-    args = [a for a in TINY if not a.startswith("logger.progress")] + ["logger=quiet", "logger.progress_every_s=0.01"]
-    proc = subprocess.run([sys.executable, "-m", "s2r_lightning.train", *args, "agent=rad", f"run_dir={run_dir}"],
-                          cwd=tmp_path, capture_output=True, text=True, timeout=300)
-    assert proc.returncode == 0, proc.stderr[-2000:]
-    lines = proc.stdout.splitlines()
-    assert [ln.split(":")[0] for ln in lines if ln.startswith("eval at")] == [f"eval at env step {s}" for s in (0, 80, 160)]
+    _, lines = _train_rad(tmp_path, ["logger=quiet"])
     assert not [ln for ln in lines if ln.startswith("env steps ")]  # no progress lines
     assert lines[-1].startswith("done: 160 env steps | final eval") and str(run_dir) in lines[-1]
 
