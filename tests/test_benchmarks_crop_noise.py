@@ -48,7 +48,9 @@ def test_a_crop_invariant_encoder_has_no_crop_noise_and_a_positional_one_has(noi
     expected_step = float((Mean()(flat_next) - Mean()(flat_s)).square().mean() / 2)
     assert inv["step_var"] == pytest.approx(expected_step)
     pos = noise.measure(Corner(), images(64, 2), images(64, 3), kind="crop", size=8, pad=0, generator=gen)
-    assert 0.2 < pos["noise_fraction"] <= 1.2  # random pixels: most of the variance is where the crop lands
+    # i.i.d. random pixels: two crops share their offset with probability 1/25 (5 x 5 offsets), so the
+    # crop noise is ~24/25 of the feature variance (0.97-1.06 over generator seeds 0-2 at 64 samples)
+    assert 0.85 < pos["noise_fraction"] < 1.15
     same = noise.measure(Corner(), images(64, 2), images(64, 3), kind="identity", size=8, pad=0, generator=gen)
     assert same["crop_noise_var"] == 0.0  # no augmentation, no crop noise
 

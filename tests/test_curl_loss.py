@@ -292,7 +292,8 @@ def test_bf16_encoders_give_a_finite_fp32_loss() -> None:
     loss, metrics = m(batch, enc, tgt)
     assert loss.dtype == torch.float32 and torch.isfinite(loss)
     assert all(v.dtype == torch.float32 and torch.isfinite(v) for v in metrics.values())
-    assert abs(loss.item() - ref.item()) < 0.1  # bf16 convs move it a little, not elsewhere
+    # bf16 convs move it a little (0.4 % on an AVX512-BF16 EPYC); the mutants above move it by more than 0.05
+    assert loss.item() == pytest.approx(ref.item(), rel=2e-2)
     loss.backward()
     assert m.W.dtype == m.W.grad.dtype == torch.float32 and torch.isfinite(m.W.grad).all()
     assert all(p.grad is None for p in tgt.parameters())
